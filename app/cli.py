@@ -1,0 +1,291 @@
+"""The ``needleguide`` command.
+
+With ``--json`` a command prints exactly one JSON object on stdout (non-finite numbers as null) and
+nothing else; progress and logs go to stderr. Bad input exits with status 2 and a one-line message
+on stderr saying what was wrong and what is allowed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.errors import NeedleGuideError
+
+__all__ = ["main"]
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    return value
+
+
+def _emit(payload: dict[str, Any], as_json: bool, text: Callable[[dict[str, Any]], str]) -> None:
+    if as_json:
+        sys.stdout.write(json.dumps(_jsonable(payload)) + "\n")
+    else:
+        sys.stdout.write(text(payload) + "\n")
+
+
+def _z_pair(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected N,ALPHA (two numbers separated by a comma), got '{text}'")
+    try:
+        n, alpha = float(parts[0]), float(parts[1])
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected N,ALPHA as numbers, got '{text}'") from exc
+    if not (math.isfinite(n) and math.isfinite(alpha)):
+        raise argparse.ArgumentTypeError(f"N and ALPHA must be finite, got '{text}'")
+    return n, alpha
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from exc
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {value}")
+    return value
+
+
+# ---------------------------------------------------------------------------- commands
+def _cmd_scenarios(args: argparse.Namespace) -> None:
+    from app.models import list_scenarios
+
+    items = [
+        {
+            "name": s.name,
+            "description": s.description,
+            "needle": s.needle,
+            "limit_profile": s.limit_profile,
+            "samples": s.samples,
+        }
+        for s in list_scenarios()
+    ]
+    _emit(
+        {"scenarios": items},
+        args.json,
+        lambda p: "\n".join(f"{s['name']:<22} {s['description']}" for s in p["scenarios"]),
+    )
+
+
+def _cmd_fk(args: argparse.Namespace) -> None:
+    from app.kinematics import PsmKinematics
+    from app.models import load_psm
+
+    q = np.array(args.q, dtype=float)
+    if not np.all(np.isfinite(q)):
+        raise NeedleGuideError("joint values must be finite")
+    T = PsmKinematics.from_description(load_psm()).fk(q)
+    _emit(
+        {"robot": args.robot, "q": q, "T_base_tip": T},
+        args.json,
+        lambda p: np.array2string(np.asarray(p["T_base_tip"]), precision=6),
+    )
+
+
+def _problem(name: str, samples: int | None = None) -> Any:
+    from app.grasp import GraspProblem
+
+    return GraspProblem.from_name(name, samples=samples)
+
+
+def _cmd_cost(args: argparse.Namespace) -> None:
+    problem = _problem(args.scenario, args.samples)
+    z = np.array(args.z, dtype=float)
+    batch = problem.cost.evaluate(z, grad=args.grad)
+    results = []
+    for g in range(len(z)):
+        branch = batch.branch(g)
+        results.append(
+            {
+                "z": z[g],
+                "H": batch.H[g],
+                "feasible": bool(batch.feasible[g]),
+                "grad": batch.grad[g] if batch.grad is not None and batch.feasible[g] else None,
+                "reason": batch.reason(g),
+                "branch": branch.as_dict() if branch else None,
+            }
+        )
+    _emit(
+        {"scenario": args.scenario, "samples": problem.stitch.n_samples, "results": results},
+        args.json,
+        lambda p: "\n".join(f"z={r['z']} H={r['H']} {r['reason'] or ''}" for r in _jsonable(p)["results"]),
+    )
+
+
+def _cmd_optimise(args: argparse.Namespace) -> None:
+    from app.optimiser import global_optimise, projected_gradient_descent
+    from app.sim.experiments import optimisation_summary
+
+    problem = _problem(args.scenario, args.samples)
+    z0 = np.array(args.z0 if args.z0 is not None else problem.z0)
+    if args.global_search:
+        result = global_optimise(problem.cost, grid=args.grid)
+        if result.best is None:
+            raise NeedleGuideError(
+                f"no feasible grasp on scenario '{args.scenario}' (cost map {args.grid} x {args.grid})"
+            )
+        payload = optimisation_summary(result.best.descent, problem.stitch.n_samples)
+        payload["wall_time_s"] = result.wall_time_s
+        payload["z0"] = None
+        payload["H0"] = None
+        payload["mode"] = "global"
+    else:
+        payload = optimisation_summary(projected_gradient_descent(problem.cost, z0), problem.stitch.n_samples)
+        payload["mode"] = "local"
+        result = None
+    if result is not None:
+        payload["local_minima"] = [{"z": m.z, "H": m.H, "branch": m.branch} for m in result.minima]
+    else:
+        payload["local_minima"] = (
+            [{"z": payload["z_opt"], "H": payload["H_opt"], "branch": payload["branch"]}]
+            if payload["H_opt"] is not None
+            else []
+        )
+    payload["scenario"] = args.scenario
+    _emit(
+        payload,
+        args.json,
+        lambda p: f"z* = {p['z_opt']}  H = {p['H_opt']}  ({p['iterations']} iterations, {p['stop_reason']})",
+    )
+
+
+def _cmd_costmap(args: argparse.Namespace) -> None:
+    from app.optimiser import compute_cost_map
+
+    problem = _problem(args.scenario, args.samples)
+    cmap = compute_cost_map(problem.cost, args.grid)
+    payload: dict[str, Any] = {
+        "scenario": args.scenario,
+        "n": cmap.n,
+        "alpha": cmap.alpha,
+        "H": cmap.H,
+        "layout": "H[i][j] is the cost at n[i], alpha[j]; null where infeasible",
+        "feasible_fraction": float(np.mean(cmap.feasible)),
+        "wall_time_s": cmap.wall_time_s,
+    }
+    if args.reasons:
+        payload["reasons"] = cmap.reasons()
+    if args.png:
+        from app.reports.plots import plot_cost_map
+
+        best = cmap.best_cell()
+        marks: dict[str, Sequence[float]] | None = (
+            {"best cell": [float(cmap.n[best[0]]), float(cmap.alpha[best[1]])]} if best else None
+        )
+        payload["png"] = str(plot_cost_map(cmap.n, cmap.alpha, cmap.H, Path(args.png), f"H(z): {args.scenario}", marks))
+    _emit(
+        payload,
+        args.json,
+        lambda p: f"{args.grid}x{args.grid} map, {p['feasible_fraction']:.0%} feasible, {p['wall_time_s']:.3f} s",
+    )
+
+
+def _cmd_experiment(args: argparse.Namespace) -> None:
+    from app.sim.experiments import run_experiment
+
+    plots = Path(args.plots) if args.plots else None
+    payload = run_experiment(args.number, plots)
+    _emit(
+        payload,
+        args.json,
+        lambda p: json.dumps(_jsonable({k: v for k, v in p.items() if k != "optimisation"}), indent=2),
+    )
+
+
+def _cmd_bench(args: argparse.Namespace) -> None:
+    from app.benchmarks import run_benchmarks
+
+    payload = run_benchmarks(quick=args.quick)
+    _emit(payload, args.json, lambda p: json.dumps(_jsonable(p), indent=2))
+
+
+# ---------------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="needleguide", description="Haptic-guided needle grasping for the dVRK")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def add(name: str, handler: Callable[[argparse.Namespace], None], help_text: str) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+        p.set_defaults(handler=handler)
+        return p
+
+    add("scenarios", _cmd_scenarios, "list the scenario presets")
+
+    p = add("fk", _cmd_fk, "tool-tip forward kinematics in the PSM base (RCM) frame")
+    p.add_argument("robot", choices=["psm"])
+    p.add_argument(
+        "--q",
+        nargs=6,
+        type=float,
+        required=True,
+        metavar=("Q1", "Q2", "Q3", "Q4", "Q5", "Q6"),
+        help="rad, rad, m, rad, rad, rad",
+    )
+
+    def scenario_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--scenario", required=True)
+        p.add_argument("--samples", type=_positive_int, default=None, help="stitch samples N (default: the scenario's)")
+
+    p = add("cost", _cmd_cost, "cost H(z) (and gradient) of grasps")
+    scenario_args(p)
+    p.add_argument("--z", type=_z_pair, action="append", required=True, metavar="N,ALPHA")
+    p.add_argument("--grad", action="store_true")
+
+    p = add("optimise", _cmd_optimise, "find the optimal grasp z*")
+    scenario_args(p)
+    p.add_argument("--z0", type=_z_pair, default=None, metavar="N,ALPHA")
+    p.add_argument("--global", dest="global_search", action="store_true", help="global search over the whole manifold")
+    p.add_argument("--grid", type=_positive_int, default=24, help="cost-map grid of the global search")
+
+    p = add("costmap", _cmd_costmap, "cost over an n x alpha grid")
+    scenario_args(p)
+    p.add_argument("--grid", type=_positive_int, default=32)
+    p.add_argument("--png", default=None, metavar="FILE")
+    p.add_argument("--reasons", action="store_true", help="include the reason of every infeasible cell")
+
+    p = add("experiment", _cmd_experiment, "run one of the paper's experiments")
+    p.add_argument("number", type=int, choices=[1, 2, 3])
+    p.add_argument("--plots", default=None, metavar="DIR", help="write PNG plots into DIR")
+
+    p = add("bench", _cmd_bench, "performance figures, all measured in this run")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.handler(args)
+    except NeedleGuideError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""Assemble a :class:`GraspCost` from a scenario description."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from app.grasp.cost import GraspCost, JointLimits
+from app.grasp.manifold import GraspManifold
+from app.grasp.stitch import Stitch
+from app.kinematics.psm import PsmKinematics
+from app.kinematics.se3 import Array, make_transform, matrix_from_rpy
+from app.models.descriptions import PoseDescription, PsmDescription, ScenarioDescription
+from app.models.registry import load_needle, load_psm, load_scenario, robots_dir
+
+__all__ = ["GraspProblem", "joint_limits", "pose_matrix"]
+
+
+def pose_matrix(pose: PoseDescription) -> Array:
+    roll, pitch, yaw = np.radians(pose.rpy_deg)
+    return make_transform(matrix_from_rpy(roll, pitch, yaw), pose.position_m)
+
+
+def joint_limits(desc: PsmDescription, profile: str) -> JointLimits:
+    limits = desc.limit_profiles[profile].limits
+    lower, upper = zip(*(limits[j.name].si() for j in desc.joints), strict=True)
+    return JointLimits(
+        names=tuple(j.name for j in desc.joints),
+        lower=np.array(lower),
+        upper=np.array(upper),
+        revolute=np.array([j.type == "revolute" for j in desc.joints]),
+    )
+
+
+@dataclass(frozen=True)
+class GraspProblem:
+    """Everything a scenario sets: robot, limits, needle manifold, stitch, cost."""
+
+    scenario: ScenarioDescription
+    psm: PsmDescription
+    kin: PsmKinematics
+    limits: JointLimits
+    manifold: GraspManifold
+    stitch: Stitch
+    cost: GraspCost
+
+    @classmethod
+    def from_name(cls, name: str, *, samples: int | None = None) -> GraspProblem:
+        return cls.from_scenario(load_scenario(name), samples=samples)
+
+    @classmethod
+    def from_scenario(
+        cls, scenario: ScenarioDescription, *, samples: int | None = None, base_dir: Path | None = None
+    ) -> GraspProblem:
+        psm = load_psm(scenario.robot)
+        kin = PsmKinematics.from_description(psm)
+        limits = joint_limits(psm, scenario.limit_profile)
+        needle = load_needle(scenario.needle)
+        manifold = GraspManifold.from_description(needle, scenario.grasp_box)
+        stitch = Stitch.from_description(
+            scenario.stitch,
+            needle=needle,
+            T_world_base=pose_matrix(scenario.rcm_pose_world),
+            n_samples=samples or scenario.samples,
+            base_dir=base_dir or robots_dir() / "scenarios",
+            source=f"scenario {scenario.name}",
+        )
+        cost = GraspCost(
+            kin,
+            limits,
+            manifold,
+            stitch,
+            joint_limit_lambda=scenario.cost.joint_limit_lambda,
+            manipulability_weight=scenario.cost.manipulability_weight,
+        )
+        return cls(scenario, psm, kin, limits, manifold, stitch, cost)
+
+    @property
+    def z0(self) -> Array:
+        return np.array(self.scenario.z0, dtype=float)

@@ -1,0 +1,103 @@
+"""The paper's three experiments (Section VI), reproduced on the presets ``paper-exp1``/``paper-exp2``.
+
+1. A grasp that drives the roll joint into its limit: with saturation the tip leaves the path.
+2. A nearby stitch that brings the robot close to a singularity: large joint speeds.
+3. From z0 on experiment 1's stitch the optimiser finds z*, whose stitch touches no limit and whose
+   peak joint speed is far below experiment 2's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.grasp.problem import GraspProblem
+from app.optimiser.descent import DescentResult, projected_gradient_descent
+from app.sim.stitch_execution import GraspExecution, execute_grasp
+
+__all__ = ["EXPERIMENTS", "ExperimentSpec", "optimisation_summary", "run_experiment"]
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    number: int
+    scenario: str
+    grasp: tuple[float, float]  # the grasp executed (experiment 3: the optimiser's start z0)
+    title: str
+
+
+EXPERIMENTS: dict[int, ExperimentSpec] = {
+    1: ExperimentSpec(1, "paper-exp1", (0.15, 0.0), "Experiment 1: joint limit"),
+    2: ExperimentSpec(2, "paper-exp2", (0.15, 0.0), "Experiment 2: near singularity"),
+    3: ExperimentSpec(3, "paper-exp1", (0.0, 0.0), "Experiment 3: optimal grasp"),
+}
+
+
+def optimisation_summary(res: DescentResult, samples: int) -> dict[str, Any]:
+    """The ``needleguide optimise --json`` fields of one descent."""
+    return {
+        "z_opt": [float(v) for v in res.z],
+        "H_opt": float(res.H) if np.isfinite(res.H) else None,
+        "z0": [float(v) for v in res.z0],
+        "H0": float(res.H0) if np.isfinite(res.H0) else None,
+        "iterations": res.iterations,
+        "converged": res.converged,
+        "stop_reason": res.stop_reason,
+        "wall_time_s": res.wall_time_s,
+        "time_per_step_s": res.time_per_step_s,
+        "evaluations": res.evaluations,
+        "samples": samples,
+        "branch": res.branch.as_dict() if res.branch else None,
+        "history": {"z": res.history_z, "H": res.history_H},
+    }
+
+
+def _plots(execution: GraspExecution, problem: GraspProblem, directory: Path, prefix: str, title: str) -> list[str]:
+    from app.reports.plots import plot_execution, plot_paths  # matplotlib only when plotting
+
+    paths = plot_execution(execution.run, directory, prefix, title)
+    paths.append(
+        plot_paths(execution.run, problem.stitch.T_world_base, directory / f"{prefix}_path.png", f"{title}: tip path")
+    )
+    return [str(p) for p in paths]
+
+
+def run_experiment(number: int, plots_dir: Path | None = None) -> dict[str, Any]:
+    """Run experiment 1, 2 or 3; returns the JSON contract of ``needleguide experiment``."""
+    if number not in EXPERIMENTS:
+        raise ValueError(f"experiment must be 1, 2 or 3, got {number}")
+    spec = EXPERIMENTS[number]
+    problem = GraspProblem.from_name(spec.scenario)
+    plots: list[str] = []
+    if number in (1, 2):
+        execution = execute_grasp(problem, spec.grasp)
+        out: dict[str, Any] = {"experiment": number, "scenario": spec.scenario, **execution.summary()}
+        if plots_dir is not None:
+            plots = _plots(execution, problem, plots_dir, f"exp{number}", spec.title)
+        out["plots"] = plots
+        return out
+
+    res = projected_gradient_descent(problem.cost, spec.grasp)
+    initial = execute_grasp(problem, spec.grasp)
+    optimal = execute_grasp(problem, res.z)
+    if plots_dir is not None:
+        from app.reports.plots import plot_optimisation
+
+        plots.append(
+            str(plot_optimisation(res.history_z, res.history_H, plots_dir / "exp3_optimisation.png", spec.title))
+        )
+        plots += _plots(initial, problem, plots_dir, "exp3_initial", f"{spec.title} (z0)")
+        plots += _plots(optimal, problem, plots_dir, "exp3_optimal", f"{spec.title} (z*)")
+    return {
+        "experiment": 3,
+        "scenario": spec.scenario,
+        "z0": [float(v) for v in spec.grasp],
+        "z_opt": [float(v) for v in res.z],
+        "optimisation": optimisation_summary(res, problem.stitch.n_samples),
+        "initial": initial.summary(),
+        "optimal": optimal.summary(),
+        "plots": plots,
+    }

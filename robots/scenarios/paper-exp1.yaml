@@ -1,0 +1,18 @@
+name: paper-exp1
+description: "Selvaggio et al. 2019, experiment 1: the grasp z = [0.15, 0] drives the roll joint into its limit"
+needle: paper-sim
+limit_profile: paper
+samples: 51
+stitch:
+  insertion_point_m: [-0.08, -0.08, -0.106]
+  exit_point_m: [0.14, -0.08, -0.106]
+  centre_m: [0.03, -0.08, -0.105]
+  tissue_normal: [0.0, 0.0, 1.0]
+  duration_s: 1.0
+rcm_pose_world:
+  position_m: [0.08331788788358993, 0.0347482804919992, -0.08318750426728856]
+  rpy_deg: [156.62607256359655, 113.70727948375156, -179.0141399387467]
+cost:
+  joint_limit_lambda: 1.0
+  manipulability_weight: 1.0
+z0: [0.0, 0.0]

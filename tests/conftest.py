@@ -1,0 +1,47 @@
+"""Shared fixtures: real descriptions, real Pinocchio models, seeded random numbers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.grasp import GraspProblem
+from app.kinematics import PsmKinematics
+from app.models import build_psm_model, load_psm
+
+
+@pytest.fixture(scope="session")
+def psm_desc():  # type: ignore[no-untyped-def]
+    return load_psm()
+
+
+@pytest.fixture(scope="session")
+def kin(psm_desc):  # type: ignore[no-untyped-def]
+    return PsmKinematics.from_description(psm_desc)
+
+
+@pytest.fixture(scope="session")
+def psm_model(psm_desc):  # type: ignore[no-untyped-def]
+    return build_psm_model(psm_desc)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="session")
+def exp1() -> GraspProblem:
+    return GraspProblem.from_name("paper-exp1")
+
+
+@pytest.fixture(scope="session")
+def port() -> GraspProblem:
+    return GraspProblem.from_name("sh26-port")
+
+
+def random_q(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Configurations inside the dVRK limits, away from the RCM."""
+    lo = np.array([-1.5, -0.9, 0.03, -4.4, -1.35, -1.35])
+    hi = np.array([1.5, 0.9, 0.24, 4.4, 1.35, 1.35])
+    return rng.uniform(lo, hi, size=(n, 6))
