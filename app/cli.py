@@ -215,6 +215,22 @@ def _cmd_experiment(args: argparse.Namespace) -> None:
     )
 
 
+def _cmd_step_response(args: argparse.Namespace) -> None:
+    from app.control import run_step_response
+
+    payload = run_step_response(
+        axis=args.axis, offset=args.offset, model_error=args.model_error, duration_s=args.duration
+    )
+    _emit(
+        payload,
+        args.json,
+        lambda p: (
+            f"axis {p['axis']}: overshoot {p['overshoot']:.4f} (analytic {p['analytic']['overshoot']:.4f}), "
+            f"settling {p['settling_time_s']} s, max deviation {p['max_deviation_from_analytic']:.4f} of the step"
+        ),
+    )
+
+
 def _cmd_bench(args: argparse.Namespace) -> None:
     from app.benchmarks import run_benchmarks
 
@@ -270,6 +286,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("experiment", _cmd_experiment, "run one of the paper's experiments")
     p.add_argument("number", type=int, choices=[1, 2, 3])
     p.add_argument("--plots", default=None, metavar="DIR", help="write PNG plots into DIR")
+
+    p = add("step-response", _cmd_step_response, "closed-loop guidance step response against eq. (22)")
+    p.add_argument("--axis", choices=["x", "y", "z", "rx", "ry", "rz"], default="x")
+    p.add_argument("--offset", type=float, default=None, help="step [m or rad]; default 0.01 m / 0.1 rad")
+    p.add_argument("--model-error", type=float, default=0.0, help="fractional error of the plant against the model")
+    p.add_argument("--duration", type=float, default=2.0, help="simulated time [s]")
 
     p = add("bench", _cmd_bench, "performance figures, all measured in this run")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")

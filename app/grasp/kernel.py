@@ -476,82 +476,113 @@ def _gradient(
     out[1] = g1
 
 
-def _evaluate_grasps(
+@_jit
+def _evaluate_one(
+    g,
     z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
     kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
     lo, hi, inv_lambda, w_manip, turns_set,
     H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
 ):  # fmt: skip
-    """H, gradient, chosen branch and failure record of each grasp z[g] (see module docstring).
-
-    fail_out[g] = (kind, joint, sample, starts_inside, ik_code) of the chosen branch if feasible
-    (kind 0) else of the branch that starts inside the limits and gets furthest."""
-    G = z.shape[0]
+    """H, gradient, chosen branch and failure record of grasp z[g] (see :func:`evaluate_grasps`)."""
     N = T_bn.shape[0]
     K = turns_set.shape[0]
-    for g in nb.prange(G):
-        q_paths = np.empty((2, N, 6))
-        codes = np.empty((2, N), dtype=np.int64)
-        jumps = np.empty((2, N), dtype=np.int64)
-        hss = np.empty((2, N))
-        sings = np.empty((2, N), dtype=np.bool_)
-        for f in range(2):
-            _branch_pass(
-                z[g, 0], z[g, 1], f == 1, T_bn, v_c, w_s, radius, arc, R_p2t,
-                kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
-                q_paths[f], codes[f], jumps[f], hss[f], sings[f],
-            )  # fmt: skip
-        best_H = math.inf
-        best_f = 0
-        best_t = 0
-        ex_progress = -2
-        ex = (0, 0, 0, 0, 0, 0.0)
-        for f in range(2):
-            for t in range(K):
-                H, kind, joint, sample, starts, value = _turn_branch(
-                    q_paths[f], codes[f], jumps[f], sings[f], turns_set[t], lo, hi, weights, hss[f], inv_lambda, w_manip
-                )
-                if best_H > H:
-                    best_H, best_f, best_t = H, f, t
-                progress = sample if starts else -1
-                if kind != _NONE and progress > ex_progress:
-                    ex_progress = progress
-                    code = codes[f, min(sample, N - 1)]
-                    ex = (kind, joint, sample, 1 if starts else 0, code, value)
-        H_out[g] = best_H
-        if math.isfinite(best_H):
-            flip_out[g] = best_f
-            turns_out[g] = turns_set[best_t]
-            fail_out[g, 0], fail_out[g, 1], fail_out[g, 2], fail_out[g, 3], fail_out[g, 4] = 0, 0, N, 1, 0
-            failval_out[g] = 0.0
-            if want_grad:
-                _gradient(
-                    z[g, 0], z[g, 1], q_paths[best_f], turns_set[best_t], T_bn, v_c, w_s, weights, radius, arc,
-                    kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, lo, hi, inv_lambda, w_manip, grad_out[g],
-                )  # fmt: skip
-        else:
-            flip_out[g] = 0
-            turns_out[g] = 0
-            fail_out[g, 0], fail_out[g, 1], fail_out[g, 2], fail_out[g, 3], fail_out[g, 4] = (
-                ex[0],
-                ex[1],
-                ex[2],
-                ex[3],
-                ex[4],
+    q_paths = np.empty((2, N, 6))
+    codes = np.empty((2, N), dtype=np.int64)
+    jumps = np.empty((2, N), dtype=np.int64)
+    hss = np.empty((2, N))
+    sings = np.empty((2, N), dtype=np.bool_)
+    for f in range(2):
+        _branch_pass(
+            z[g, 0], z[g, 1], f == 1, T_bn, v_c, w_s, radius, arc, R_p2t,
+            kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
+            q_paths[f], codes[f], jumps[f], hss[f], sings[f],
+        )  # fmt: skip
+    best_H = math.inf
+    best_f = 0
+    best_t = 0
+    ex_progress = -2
+    ex = (0, 0, 0, 0, 0, 0.0)
+    for f in range(2):
+        for t in range(K):
+            H, kind, joint, sample, starts, value = _turn_branch(
+                q_paths[f], codes[f], jumps[f], sings[f], turns_set[t], lo, hi, weights, hss[f], inv_lambda, w_manip
             )
-            failval_out[g] = ex[5]
-            grad_out[g, 0] = 0.0
-            grad_out[g, 1] = 0.0
+            if best_H > H:
+                best_H, best_f, best_t = H, f, t
+            progress = sample if starts else -1
+            if kind != _NONE and progress > ex_progress:
+                ex_progress = progress
+                code = codes[f, min(sample, N - 1)]
+                ex = (kind, joint, sample, 1 if starts else 0, code, value)
+    H_out[g] = best_H
+    if math.isfinite(best_H):
+        flip_out[g] = best_f
+        turns_out[g] = turns_set[best_t]
+        fail_out[g, 0], fail_out[g, 1], fail_out[g, 2], fail_out[g, 3], fail_out[g, 4] = 0, 0, N, 1, 0
+        failval_out[g] = 0.0
+        if want_grad:
+            _gradient(
+                z[g, 0], z[g, 1], q_paths[best_f], turns_set[best_t], T_bn, v_c, w_s, weights, radius, arc,
+                kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, lo, hi, inv_lambda, w_manip, grad_out[g],
+            )  # fmt: skip
+    else:
+        flip_out[g] = 0
+        turns_out[g] = 0
+        fail_out[g, 0], fail_out[g, 1], fail_out[g, 2], fail_out[g, 3], fail_out[g, 4] = (
+            ex[0],
+            ex[1],
+            ex[2],
+            ex[3],
+            ex[4],
+        )
+        failval_out[g] = ex[5]
+        grad_out[g, 0] = 0.0
+        grad_out[g, 1] = 0.0
 
 
-# One body, two compilations: threads pay off on maps, not on the optimiser's single grasp.
-evaluate_grasps_serial = nb.njit(cache=True, nogil=True)(_evaluate_grasps)
-evaluate_grasps_parallel = nb.njit(cache=True, nogil=True, parallel=True)(_evaluate_grasps)
+@_jit
+def evaluate_grasps_serial(
+    z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+    kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
+    lo, hi, inv_lambda, w_manip, turns_set,
+    H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
+):  # fmt: skip
+    for g in range(z.shape[0]):
+        _evaluate_one(
+            g, z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+            kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
+            lo, hi, inv_lambda, w_manip, turns_set,
+            H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
+        )  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True, parallel=True)
+def evaluate_grasps_parallel(
+    z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+    kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
+    lo, hi, inv_lambda, w_manip, turns_set,
+    H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
+):  # fmt: skip
+    for g in nb.prange(z.shape[0]):
+        _evaluate_one(
+            g, z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+            kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
+            lo, hi, inv_lambda, w_manip, turns_set,
+            H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
+        )  # fmt: skip
+
+
+# Threads pay off on maps, not on the optimiser's single grasp. (Two distinct functions: numba's
+# cache is keyed by function, so one body compiled twice would share, and confuse, cache entries.)
 PARALLEL_MIN_GRASPS = 64
 
 
 def evaluate_grasps(z: Any, *args: Any) -> None:
-    """Dispatch to the serial or threaded kernel by batch size (same arguments)."""
+    """H, gradient, chosen branch and failure record of each grasp z[g], in place.
+
+    fail_out[g] = (kind, joint, sample, starts_inside, ik_code) of the chosen branch if feasible
+    (kind 0) else of the branch that starts inside the limits and gets furthest."""
     kernel = evaluate_grasps_parallel if z.shape[0] >= PARALLEL_MIN_GRASPS else evaluate_grasps_serial
     kernel(z, *args)
 

@@ -1,0 +1,184 @@
+"""MTM kinematics on Pinocchio for the guidance law (eqs. 20–22): tip pose, geometric and analytical
+Jacobians, the analytical Jacobian's time derivative and the wrench map w_h -> w_h,A.
+
+Frames and conventions. ``base`` is the MTM base (DH frame 0), ``tip`` is DH frame 7. Twists and
+wrenches at the tip are LOCAL_WORLD_ALIGNED: applied at the tip origin, expressed in base axes;
+twist = [v, omega], wrench = [force, torque].
+
+Orientation error representation. The pose error with respect to a target T_base_target is
+
+    e = [p - p_d ; phi],   phi = log(R R_d^T)  (rotation vector, base axes, |phi| < pi)
+
+so e = -x~ of eq. (22). Differentiating R R_d^T = exp(phi^) with R_d fixed gives
+omega = J_l(phi) phi_dot, J_l the left Jacobian of SO(3), hence the analytical Jacobian
+
+    J_A = E(phi) J,   E(phi) = blockdiag(I_3, J_l^{-1}(phi)),
+
+and phi_ddot = J_l^{-1} omega_dot + d/dt(J_l^{-1}) omega. Because e is a global coordinate for the
+error (not a small-angle approximation), feedback linearisation in e makes eq. (22) exactly linear
+and decoupled for any |phi| < pi, not only near the target; at phi = 0, E = I and J_A = J.
+
+Wrench map. Power is the same in both coordinates, w_h^T [v; omega] = w_h,A^T e_dot, so
+w_h,A = E^{-T} w_h = [f ; J_l(phi)^T tau] and, back, w_h = E^T w_h,A.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike
+
+from app.errors import NeedleGuideError
+from app.kinematics.se3 import Array
+from app.models.pinocchio_models import TIP_FRAME
+
+__all__ = [
+    "AnalyticTipState",
+    "MtmKinematics",
+    "MtmTipState",
+    "pose_error",
+    "rotvec_jacobian_inverse",
+    "rotvec_jacobian_inverse_dot",
+    "wrench_body_from_world",
+]
+
+# Below this angle [rad] the closed forms of beta(theta) cancel catastrophically; use the series.
+_SERIES_ANGLE_RAD = 0.1
+
+
+def _hat(v: Array) -> Array:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _beta(theta: float) -> tuple[float, float]:
+    """beta(theta) of J_l^{-1} = I - phi^/2 + beta phi^2, and d beta / d theta divided by theta."""
+    if theta < _SERIES_ANGLE_RAD:
+        t2 = theta * theta
+        beta = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0 + t2**3 / 1209600.0
+        dbeta_over_theta = 1.0 / 360.0 + t2 / 7560.0 + t2 * t2 / 201600.0
+        return beta, dbeta_over_theta
+    half = 0.5 * theta
+    cot_half = np.cos(half) / np.sin(half)
+    beta = 1.0 / theta**2 - cot_half / (2.0 * theta)
+    dbeta = -2.0 / theta**3 + cot_half / (2.0 * theta**2) + 1.0 / (4.0 * theta * np.sin(half) ** 2)
+    return float(beta), float(dbeta / theta)
+
+
+def rotvec_jacobian_inverse(phi: Array) -> Array:
+    """J_l^{-1}(phi): maps the angular velocity (base axes) to phi_dot for phi = log(R R_d^T)."""
+    beta, _ = _beta(float(np.linalg.norm(phi)))
+    Phi = _hat(phi)
+    return np.eye(3) - 0.5 * Phi + beta * (Phi @ Phi)
+
+
+def rotvec_jacobian_inverse_dot(phi: Array, phi_dot: Array) -> Array:
+    """d/dt J_l^{-1}(phi(t)) along phi_dot."""
+    beta, dbeta_over_theta = _beta(float(np.linalg.norm(phi)))
+    Phi, Phi_dot = _hat(phi), _hat(phi_dot)
+    beta_dot = dbeta_over_theta * float(phi @ phi_dot)  # d beta/d theta * (phi . phi_dot / theta)
+    return -0.5 * Phi_dot + beta_dot * (Phi @ Phi) + beta * (Phi_dot @ Phi + Phi @ Phi_dot)
+
+
+def pose_error(T_base_tip: Array, T_base_target: Array) -> Array:
+    """e = [p - p_d ; log(R R_d^T)] [m, rad] (module docstring); e = -x~ of eq. (22)."""
+    R_err = T_base_tip[:3, :3] @ T_base_target[:3, :3].T
+    return np.concatenate((T_base_tip[:3, 3] - T_base_target[:3, 3], pin.log3(R_err)))
+
+
+def wrench_body_from_world(T_base_tip: Array, wrench_tip_world: Array) -> Array:
+    """Re-express a tip wrench from base axes to tip axes (CRTK ``body/servo_cf``)."""
+    R_tip_base = T_base_tip[:3, :3].T
+    return np.concatenate((R_tip_base @ wrench_tip_world[:3], R_tip_base @ wrench_tip_world[3:]))
+
+
+@dataclass(frozen=True)
+class MtmTipState:
+    """Forward kinematics evaluated at (q, qdot): proves FK ran for these joints."""
+
+    q_mtm: Array  # [rad], (7,)
+    qd_mtm: Array  # [rad/s], (7,)
+    T_base_tip: Array  # (4, 4)
+    J_tip: Array  # geometric Jacobian, LOCAL_WORLD_ALIGNED, (6, 7)
+    twist_tip: Array  # [m/s, rad/s], J qdot
+    Jdot_qdot_tip: Array  # [m/s^2, rad/s^2], classical tip acceleration at qddot = 0, i.e. dJ/dt qdot
+
+
+@dataclass(frozen=True)
+class AnalyticTipState:
+    """Pose error, its rate and the analytical Jacobian with respect to one target (eqs. 21–22)."""
+
+    error: Array  # e = [p - p_d ; phi] [m, rad]
+    error_dot: Array  # J_A qdot [m/s, rad/s]
+    J_A: Array  # (6, 7)
+    JAdot_qdot: Array  # dJ_A/dt qdot (6,)
+    E: Array  # blockdiag(I, J_l^{-1}(phi)), J_A = E J
+
+    def wrench_to_analytic(self, wrench_tip_world: Array) -> Array:
+        """w_h -> w_h,A = E^{-T} w_h."""
+        return np.asarray(np.linalg.solve(self.E.T, wrench_tip_world), dtype=np.float64)
+
+    def wrench_from_analytic(self, wrench_analytic: Array) -> Array:
+        """w_h,A -> w_h = E^T w_h,A."""
+        return self.E.T @ wrench_analytic
+
+
+class MtmKinematics:
+    """Tip kinematics of an MTM Pinocchio model (:func:`app.models.build_mtm_model`)."""
+
+    def __init__(self, model: pin.Model, *, frame: str = TIP_FRAME) -> None:
+        if not model.existFrame(frame):
+            raise NeedleGuideError(f"MTM model '{model.name}' has no frame '{frame}'")
+        self.model = model
+        self.data = model.createData()
+        self.frame_id = model.getFrameId(frame)
+
+    def _check(self, q: ArrayLike, name: str) -> Array:
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (self.model.nq,):
+            raise NeedleGuideError(f"{name} must have shape ({self.model.nq},), got {arr.shape}")
+        return arr
+
+    def tip_pose(self, q_mtm: ArrayLike) -> Array:
+        """T_base_tip (4x4) at q_mtm [rad]."""
+        q = self._check(q_mtm, "q_mtm")
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[self.frame_id].homogeneous.copy()
+
+    def jacobian(self, q_mtm: ArrayLike) -> Array:
+        """Geometric Jacobian of the tip, LOCAL_WORLD_ALIGNED (6x7)."""
+        q = self._check(q_mtm, "q_mtm")
+        return pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED).copy()
+
+    def tip_state(self, q_mtm: ArrayLike, qd_mtm: ArrayLike) -> MtmTipState:
+        """Pose, Jacobian, twist and dJ/dt qdot in one pass."""
+        q = self._check(q_mtm, "q_mtm")
+        qd = self._check(qd_mtm, "qd_mtm")
+        model, data, fid = self.model, self.data, self.frame_id
+        pin.forwardKinematics(model, data, q, qd, np.zeros(model.nv))
+        pin.updateFramePlacements(model, data)
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        return MtmTipState(
+            q_mtm=q.copy(),
+            qd_mtm=qd.copy(),
+            T_base_tip=data.oMf[fid].homogeneous.copy(),
+            J_tip=J.copy(),
+            twist_tip=J @ qd,
+            Jdot_qdot_tip=acc.vector.copy(),
+        )
+
+    def analytic_state(self, tip: MtmTipState, T_base_target: Array) -> AnalyticTipState:
+        """e, e_dot, J_A and dJ_A/dt qdot for the representation of the module docstring."""
+        error = pose_error(tip.T_base_tip, T_base_target)
+        phi = error[3:]
+        Jinv = rotvec_jacobian_inverse(phi)
+        E = np.eye(6)
+        E[3:, 3:] = Jinv
+        J_A = E @ tip.J_tip
+        error_dot = J_A @ tip.qd_mtm
+        omega = tip.twist_tip[3:]
+        JAdot_qdot = E @ tip.Jdot_qdot_tip
+        JAdot_qdot[3:] += rotvec_jacobian_inverse_dot(phi, error_dot[3:]) @ omega
+        return AnalyticTipState(error=error, error_dot=error_dot, J_A=J_A, JAdot_qdot=JAdot_qdot, E=E)
