@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from app.errors import NeedleGuideError
 
-__all__ = ["InvalidGain", "InvalidGuidanceInput", "InvalidLimit"]
+__all__ = ["GraspRefused", "InvalidGain", "InvalidGuidanceInput", "InvalidLimit", "InvalidTeleoperationInput"]
 
 
 class InvalidGain(NeedleGuideError, ValueError):
@@ -17,3 +17,11 @@ class InvalidLimit(NeedleGuideError, ValueError):
 
 class InvalidGuidanceInput(NeedleGuideError, ValueError):
     """A guidance input has the wrong shape or names an unknown axis or mode."""
+
+
+class InvalidTeleoperationInput(NeedleGuideError, ValueError):
+    """A teleoperation input or setting (pose, gripper angle, scale, jaw map) is malformed."""
+
+
+class GraspRefused(NeedleGuideError):
+    """The jaws closed too far from the needle's grasp manifold to count as a grasp (capture tolerance)."""

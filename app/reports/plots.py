@@ -118,14 +118,26 @@ def plot_optimisation(history_z: Sequence[Sequence[float]], history_H: Sequence[
     return _save(fig, path)
 
 
-def plot_force_profile(t_s: Sequence[float], force_N: Sequence[float], path: Path, title: str, label: str = "") -> Path:
-    """Guidance force magnitude felt by the operator over time (Fig. 7c)."""
+def plot_force_profile(
+    t_s: Sequence[float],
+    force_N: Sequence[float],
+    path: Path,
+    title: str,
+    label: str = "",
+    distance_m: Sequence[float] | None = None,
+) -> Path:
+    """Guidance force magnitude felt by the operator over time (Fig. 7c); optionally the distance of
+    the master to its target on a second axis [mm]."""
     fig, ax = plt.subplots(figsize=(7, 3.8))
     ax.plot(t_s, force_N, label=label or None)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|f| [N]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
+    if distance_m is not None:
+        twin = ax.twinx()
+        twin.plot(t_s, np.asarray(distance_m) * 1e3, color="C1", ls="--", label="distance to target")
+        twin.set_ylabel("distance to target [mm]", color="C1")
     if label:
         ax.legend()
     fig.tight_layout()

@@ -22,7 +22,7 @@ from app.grasp.cost import JointLimits
 from app.kinematics.se3 import Array, orientation_error
 from app.models.pinocchio_models import TOOL_TIP_FRAME
 
-__all__ = ["ClikOptions", "StitchExecution", "min_jerk", "run_clik"]
+__all__ = ["ClikOptions", "StitchExecution", "clik_joint_velocity", "min_jerk", "run_clik"]
 
 
 def min_jerk(t: Array, duration_s: float) -> tuple[Array, Array]:
@@ -107,6 +107,15 @@ def _slots(t: Array, saturated: Array) -> list[dict[str, float | int]]:
     return out
 
 
+def clik_joint_velocity(J: Array, rhs: Array, options: ClikOptions) -> Array:
+    """qdot = J^-1 rhs, damped least squares only when the smallest singular value is below threshold."""
+    sigma_min = np.linalg.svd(J, compute_uv=False)[-1]
+    if sigma_min > options.singular_threshold:
+        return np.asarray(np.linalg.solve(J, rhs), dtype=float)
+    damping = options.max_damping * (1.0 - (sigma_min / options.singular_threshold) ** 2)
+    return np.asarray(J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(6), rhs), dtype=float)
+
+
 def run_clik(
     model: pin.Model,
     limits: JointLimits,
@@ -140,12 +149,7 @@ def run_clik(
             break
         J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
         rhs = twist_d[k] + opt.gain_per_s * np.concatenate((e_p, e_r))
-        sigma_min = np.linalg.svd(J, compute_uv=False)[-1]
-        if sigma_min > opt.singular_threshold:
-            qdot = np.linalg.solve(J, rhs)
-        else:
-            damping = opt.max_damping * (1.0 - (sigma_min / opt.singular_threshold) ** 2)
-            qdot = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(6), rhs)
+        qdot = clik_joint_velocity(J, rhs, opt)
         q_next = q + qdot * opt.dt_s
         clipped = np.clip(q_next, limits.lower, limits.upper)
         sat[k + 1] = clipped != q_next

@@ -3,7 +3,9 @@
 1. A grasp that drives the roll joint into its limit: with saturation the tip leaves the path.
 2. A nearby stitch that brings the robot close to a singularity: large joint speeds.
 3. From z0 on experiment 1's stitch the optimiser finds z*, whose stitch touches no limit and whose
-   peak joint speed is far below experiment 2's.
+   peak joint speed is far below experiment 2's. Then the reach-to-grasp episode of
+   :mod:`app.sim.episode` (Fig. 7c): a simulated hand intending ``EXP3_INTENDED_GRASP`` reaches with
+   and without guidance to z*; the grasp each takes and the stitch that follows are reported.
 """
 
 from __future__ import annotations
@@ -14,11 +16,26 @@ from typing import Any
 
 import numpy as np
 
+from app.errors import NeedleGuideError
 from app.grasp.problem import GraspProblem
 from app.optimiser.descent import DescentResult, projected_gradient_descent
+from app.sim.episode import EpisodeConfig, grasp_pose_distance, run_episode
 from app.sim.stitch_execution import GraspExecution, execute_grasp
 
-__all__ = ["EXPERIMENTS", "ExperimentSpec", "optimisation_summary", "run_experiment"]
+__all__ = [
+    "EXP3_INTENDED_GRASP",
+    "EXPERIMENTS",
+    "ExperimentSpec",
+    "guidance_episodes",
+    "optimisation_summary",
+    "run_experiment",
+]
+
+# The simulated surgeon's intention in experiment 3: the habit the paper describes (towards the tail,
+# about normal to the needle plane, z0 = [0, 0]) with the jaws tilted by 0.5 rad (29 deg), so that it
+# lies outside the 10 degree capture tolerance of the paper's z* = [0, -0.138] and the cue shows.
+EXP3_INTENDED_GRASP = (0.0, 0.5)
+EPISODE_SERIES_RATE_HZ = 100.0
 
 
 @dataclass(frozen=True)
@@ -65,6 +82,44 @@ def _plots(execution: GraspExecution, problem: GraspProblem, directory: Path, pr
     return [str(p) for p in paths]
 
 
+def guidance_episodes(
+    problem: GraspProblem, z_star: Any, z_intended: Any, plots_dir: Path | None = None
+) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
+    """The ``"guidance"`` and ``"no_guidance"`` blocks of experiment 3 (series at 100 Hz) and plots."""
+    blocks: list[dict[str, Any]] = []
+    plots: list[str] = []
+    for guided in (True, False):
+        try:
+            result = run_episode(problem, z_star, z_intended, EpisodeConfig(guidance=guided))
+        except NeedleGuideError as exc:  # e.g. z* unreachable at the stitch start: say so, keep the rest
+            blocks.append(
+                {
+                    "error": str(exc),
+                    **{key: [] for key in ("t_s", "force_N", "distance_m", "psm_distance_m")},
+                    "z_intended": [float(v) for v in z_intended],
+                    "z_taken": None,
+                    "accepted": False,
+                    "stitch": None,
+                }
+            )
+            continue
+        block = result.downsampled(EPISODE_SERIES_RATE_HZ)
+        for key, z_ref in (("from_z_star", z_star), ("from_intended", z_intended)):
+            d_m, d_rad = grasp_pose_distance(problem, result.z_taken, z_ref)
+            block[f"z_taken_{key}"] = {"mm": d_m * 1e3, "deg": float(np.degrees(d_rad))}
+        blocks.append(block)
+        if guided and plots_dir is not None:
+            from app.reports.plots import plot_force_profile
+
+            path = plot_force_profile(
+                result.t_s.tolist(), result.force_N.tolist(), plots_dir / "exp3_guidance_force.png",
+                "Experiment 3: guidance force felt by the operator (Fig. 7c)", label="|f| guidance",
+                distance_m=result.distance_m.tolist(),
+            )  # fmt: skip
+            plots.append(str(path))
+    return blocks[0], blocks[1], plots
+
+
 def run_experiment(number: int, plots_dir: Path | None = None) -> dict[str, Any]:
     """Run experiment 1, 2 or 3; returns the JSON contract of ``needleguide experiment``."""
     if number not in EXPERIMENTS:
@@ -91,6 +146,8 @@ def run_experiment(number: int, plots_dir: Path | None = None) -> dict[str, Any]
         )
         plots += _plots(initial, problem, plots_dir, "exp3_initial", f"{spec.title} (z0)")
         plots += _plots(optimal, problem, plots_dir, "exp3_optimal", f"{spec.title} (z*)")
+    guided, unguided, episode_plots = guidance_episodes(problem, res.z, np.array(EXP3_INTENDED_GRASP), plots_dir)
+    plots += episode_plots
     return {
         "experiment": 3,
         "scenario": spec.scenario,
@@ -99,5 +156,7 @@ def run_experiment(number: int, plots_dir: Path | None = None) -> dict[str, Any]
         "optimisation": optimisation_summary(res, problem.stitch.n_samples),
         "initial": initial.summary(),
         "optimal": optimal.summary(),
+        "guidance": guided,
+        "no_guidance": unguided,
         "plots": plots,
     }
