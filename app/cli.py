@@ -106,9 +106,13 @@ def _cmd_fk(args: argparse.Namespace) -> None:
 
 
 def _problem(name: str, samples: int | None = None) -> Any:
+    """The scenario's problem, with the compiled kernel loaded (so timings exclude start-up)."""
     from app.grasp import GraspProblem
 
-    return GraspProblem.from_name(name, samples=samples)
+    problem = GraspProblem.from_name(name, samples=samples)
+    problem.cost.evaluate(problem.manifold.clip(problem.z0), grad=True)
+    problem.cost.evaluate(np.tile(problem.manifold.lower, (64, 1)))  # the threaded variant too
+    return problem
 
 
 def _cmd_cost(args: argparse.Namespace) -> None:

@@ -111,17 +111,36 @@ def orientation_error(R_desired: Array, R_actual: Array) -> Array:
 
 
 def quaternion_xyzw_from_matrix(R: Array) -> Array:
-    """Unit quaternion [x, y, z, w] with w >= 0 of each rotation matrix."""
+    """Unit quaternion [x, y, z, w] with w >= 0 of each rotation matrix.
+
+    Shepperd's method: the largest of |w|, |x|, |y|, |z| is taken from the diagonal and the others
+    from off-diagonal sums, so half turns (w = 0) keep the relative signs of x, y, z.
+    """
     R = np.asarray(R, dtype=float)
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    w = np.sqrt(np.maximum(0.0, 1.0 + m00 + m11 + m22)) / 2.0
-    x = np.sqrt(np.maximum(0.0, 1.0 + m00 - m11 - m22)) / 2.0
-    y = np.sqrt(np.maximum(0.0, 1.0 - m00 + m11 - m22)) / 2.0
-    z = np.sqrt(np.maximum(0.0, 1.0 - m00 - m11 + m22)) / 2.0
-    x = np.copysign(x, R[..., 2, 1] - R[..., 1, 2])
-    y = np.copysign(y, R[..., 0, 2] - R[..., 2, 0])
-    z = np.copysign(z, R[..., 1, 0] - R[..., 0, 1])
-    q = np.stack((x, y, z, w), axis=-1)
+    trace = m00 + m11 + m22
+    candidates = np.stack((trace, m00, m11, m22), axis=-1)
+    pick = np.argmax(candidates, axis=-1)
+    q = np.empty((*R.shape[:-2], 4))
+    r21, r12 = R[..., 2, 1], R[..., 1, 2]
+    r02, r20 = R[..., 0, 2], R[..., 2, 0]
+    r10, r01 = R[..., 1, 0], R[..., 0, 1]
+    # w largest
+    s = np.sqrt(np.maximum(1.0 + trace, 1e-300)) * 2.0
+    qw = np.stack(((r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, s / 4.0), axis=-1)
+    # x largest
+    s = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 1e-300)) * 2.0
+    qx = np.stack((s / 4.0, (r01 + r10) / s, (r02 + r20) / s, (r21 - r12) / s), axis=-1)
+    # y largest
+    s = np.sqrt(np.maximum(1.0 - m00 + m11 - m22, 1e-300)) * 2.0
+    qy = np.stack(((r01 + r10) / s, s / 4.0, (r12 + r21) / s, (r02 - r20) / s), axis=-1)
+    # z largest
+    s = np.sqrt(np.maximum(1.0 - m00 - m11 + m22, 1e-300)) * 2.0
+    qz = np.stack(((r02 + r20) / s, (r12 + r21) / s, s / 4.0, (r10 - r01) / s), axis=-1)
+    for k, cand in enumerate((qw, qx, qy, qz)):
+        mask = pick == k
+        q[mask] = cand[mask]
+    q = np.where(q[..., 3:4] < 0.0, -q, q)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 

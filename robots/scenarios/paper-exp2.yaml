@@ -10,8 +10,8 @@ stitch:
   tissue_normal: [0.0, 0.0, 1.0]
   duration_s: 1.0
 rcm_pose_world:
-  position_m: [0.08331788788358993, 0.0347482804919992, -0.08318750426728856]
-  rpy_deg: [156.62607256359655, 113.70727948375156, -179.0141399387467]
+  position_m: [-0.0218, 0.0328, 0.0095]
+  rpy_deg: [68.4, 31.2, 179.6]
 cost:
   joint_limit_lambda: 1.0
   manipulability_weight: 1.0
