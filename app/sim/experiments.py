@@ -48,7 +48,7 @@ class ExperimentSpec:
 
 EXPERIMENTS: dict[int, ExperimentSpec] = {
     1: ExperimentSpec(1, "paper-exp1", (0.15, 0.0), "Experiment 1: joint limit"),
-    2: ExperimentSpec(2, "paper-exp2", (0.15, 0.0), "Experiment 2: near singularity"),
+    2: ExperimentSpec(2, "paper-exp2", (0.0, 0.0), "Experiment 2: near singularity"),
     3: ExperimentSpec(3, "paper-exp1", (0.0, 0.0), "Experiment 3: optimal grasp"),
 }
 

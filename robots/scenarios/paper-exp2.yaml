@@ -4,9 +4,15 @@ needle: paper-sim
 limit_profile: paper
 samples: 51
 stitch:
-  insertion_point_m: [-0.08, -0.01, -0.106]
-  exit_point_m: [0.14, -0.01, -0.106]
-  centre_m: [0.03, -0.01, -0.105]
+  # The paper moves experiment 1's stitch to y = -0.01. On our PSM placement that stitch only grazes
+  # limits (peak 20 rad/s, 2.7x experiment 3's optimum), never a singularity: the yaw and insertion
+  # limits stop it first. So experiment 1's stitch is turned 34.09 deg about the vertical through its
+  # centre and moved by (-49.7, +25.9, -64.4) mm; then the grasp [0, 0] passes the shaft within
+  # 4.5 deg of the outer-yaw axis (q2 = 85.5 deg) and the wrist pitch within 2.4 deg of 90 deg.
+  # Found by tools/exp2_search.py; see docs/grasp-optimiser.md.
+  insertion_point_m: [-0.11079, -0.04575, -0.17036]
+  exit_point_m: [0.07141, 0.07755, -0.17036]
+  centre_m: [-0.01969, 0.01590, -0.16936]
   tissue_normal: [0.0, 0.0, 1.0]
   duration_s: 1.0
 rcm_pose_world:

@@ -58,3 +58,24 @@ def test_exp3_optimum_keeps_clear_of_the_limit_exp1_hits(exp3_result: dict) -> N
     tr = problem.cost.trajectory(exp3_result["z_opt"])
     assert tr.feasible
     assert np.max(tr.q[:, 3]) < problem.limits.upper[3] - np.radians(10)
+
+
+@pytest.fixture(scope="module")
+def exp2_result() -> dict:
+    return run_experiment(2)
+
+
+def test_exp2_grasp_is_feasible_but_passes_near_a_singularity(exp2_result: dict) -> None:
+    assert exp2_result["planned_feasible"]
+    assert not exp2_result["joint_limit_hit"]
+    assert exp2_result["max_tracking_error_m"] < 1e-3  # the path is followed: speed, not saturation
+    problem = GraspProblem.from_name("paper-exp2", samples=201)
+    tr = problem.cost.trajectory(exp2_result["grasp"])
+    q2_gap = np.min(np.abs(np.pi / 2 - np.abs(tr.q[:, 1])))
+    q5_gap = np.min(np.abs(np.pi / 2 - np.abs(tr.q[:, 4])))
+    assert min(q2_gap, q5_gap) < np.radians(6)  # det J has cos(q2) cos(q5) factors
+
+
+def test_exp3_peak_joint_speed_is_ten_times_below_exp2(exp2_result: dict, exp3_result: dict) -> None:
+    ratio = exp2_result["peak_joint_speed_rad_s"] / exp3_result["optimal"]["peak_joint_speed_rad_s"]
+    assert ratio >= 10.0, ratio
