@@ -255,10 +255,17 @@ def _grasp_pose(z0, z1, radius, arc, R_p2t, flip, out):
 def _branch_pass(
     z0, z1, flip, T_bn, v_c, w_s, radius, arc, R_p2t,
     kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
+    lo, hi, turns_set, stop_when_dead,
     q_path, code_path, jump_path, hs_path, sing_path,
 ):  # fmt: skip
-    """IK along the stitch for one grasp and jaw orientation (roll turn 0), continuous branch."""
+    """IK along the stitch for one grasp and jaw orientation (roll turn 0), continuous branch.
+
+    With ``stop_when_dead`` the pass ends at the first sample where no roll turn of this jaw
+    orientation is still feasible: the samples after it are never read (each branch's first failure
+    is at or before it), and most of a cost map's cells are infeasible."""
     N = T_bn.shape[0]
+    K = turns_set.shape[0]
+    alive = np.ones(K, dtype=np.bool_)
     Tg = np.empty((4, 4))
     _grasp_pose(z0, z1, radius, arc, R_p2t, flip, Tg)
     T = np.empty((4, 4))
@@ -291,6 +298,9 @@ def _branch_pass(
         hs_path[k] = 0.0
         if code != 0:
             q_path[k, :] = 0.0
+            if stop_when_dead:
+                _mark_unread(code_path, jump_path, sing_path, hs_path, q_path, k + 1)
+                return
             continue
         if have_prev:
             for j in range(6):
@@ -300,6 +310,22 @@ def _branch_pass(
                     jump_path[k] = j
         q_path[k, :] = q
         have_prev = True
+        if stop_when_dead:
+            any_alive = False
+            for t in range(K):
+                if alive[t]:
+                    if jump_path[k] >= 0:
+                        alive[t] = False
+                    else:
+                        for j in range(6):
+                            qj = q[j] + (TWO_PI * turns_set[t] if j == 3 else 0.0)
+                            if qj <= lo[j] or qj >= hi[j]:
+                                alive[t] = False
+                                break
+                any_alive = any_alive or alive[t]
+            if not any_alive:
+                _mark_unread(code_path, jump_path, sing_path, hs_path, q_path, k + 1)
+                return
         _frames(q, kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, origins, axes, tip, W1, W2, W3)
         _jacobian(origins, axes, tip, prismatic, J)
         wx, wy, wz = w_s[k, 0], w_s[k, 1], w_s[k, 2]
@@ -313,6 +339,17 @@ def _branch_pass(
             continue
         _lu_solve(LU, piv, xh, y)
         hs_path[k] = np.sum(y * y)
+
+
+@_jit
+def _mark_unread(code_path, jump_path, sing_path, hs_path, q_path, start):
+    """Fill samples a pass skipped (no branch can reach them) with a harmless placeholder."""
+    for k in range(start, code_path.shape[0]):
+        code_path[k] = 0
+        jump_path[k] = -1
+        sing_path[k] = False
+        hs_path[k] = 0.0
+        q_path[k, :] = q_path[start - 1, :]
 
 
 @_jit
@@ -496,6 +533,7 @@ def _evaluate_one(
         _branch_pass(
             z[g, 0], z[g, 1], f == 1, T_bn, v_c, w_s, radius, arc, R_p2t,
             kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
+            lo, hi, turns_set, True,
             q_paths[f], codes[f], jumps[f], hss[f], sings[f],
         )  # fmt: skip
     best_H = math.inf
@@ -602,6 +640,7 @@ def _trace_branch(
     _branch_pass(
         z0, z1, flip, T_bn, v_c, w_s, radius, arc, R_p2t,
         kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
+        lo, hi, np.array([turns], dtype=np.int64), False,
         q_out, codes, jumps, hs_out, sings,
     )  # fmt: skip
     H, kind, joint, sample, starts, value = _turn_branch(

@@ -122,3 +122,21 @@ def test_trajectory_picks_the_branch_evaluate_chose(exp1, rng) -> None:
 def test_bad_grasp_is_a_typed_error(exp1, z) -> None:
     with pytest.raises(InvalidGraspError):
         exp1.cost.evaluate(z)
+
+
+@pytest.mark.parametrize("scenario", ["paper-exp1", "sh26-port"])
+def test_batched_evaluation_agrees_with_full_branch_traces(scenario: str, rng) -> None:
+    """The map kernel stops a pass once no branch can survive; the full traces must agree with it."""
+    problem = GraspProblem.from_name(scenario)
+    m = problem.manifold
+    z = rng.uniform(m.lower, m.upper, size=(120, 2))
+    batch = problem.cost.evaluate(z)
+    for g in range(len(z)):
+        tr = problem.cost.trajectory(z[g])
+        if batch.feasible[g]:
+            assert tr.feasible
+            assert pytest.approx(batch.H[g], rel=1e-12) == tr.H
+            assert tr.branch == batch.branch(g)
+        else:
+            assert not tr.feasible
+            assert tr.reason == batch.reason(g)
