@@ -15,6 +15,7 @@ from functools import partial
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from app.grasp.problem import GraspProblem
 from app.grasp.stitch import axis_angle_matrix
@@ -38,12 +39,20 @@ def _median_time(fn: Callable[[], object], repeats: int) -> float:
     return float(np.median(times))
 
 
-def _progress(message: str) -> None:
-    print(f"[bench] {message}", file=sys.stderr, flush=True)
+class _Progress:
+    """A progress bar on stderr over the benchmark's stages (stdout stays one JSON object)."""
+
+    def __init__(self, stages: int) -> None:
+        self.bar = tqdm(total=stages, file=sys.stderr, desc="bench", leave=False)
+
+    def __call__(self, message: str) -> None:
+        self.bar.set_postfix_str(message)
+        self.bar.update(1)
 
 
 def run_benchmarks(*, quick: bool = False, scenario: str = BENCH_SCENARIO) -> dict[str, Any]:
     reps = 3 if quick else 15
+    _progress = _Progress(stages=6)
     problem = GraspProblem.from_name(scenario)
     cost = problem.cost
     z0 = problem.z0
@@ -93,7 +102,7 @@ def run_benchmarks(*, quick: bool = False, scenario: str = BENCH_SCENARIO) -> di
 
     per_cell = [grids[k]["time_per_cell_us"] for k in ("32", "64", "128")]
     per_sample = [samples[k]["time_per_sample_us"] for k in ("51", "101", "201")]
-    return {
+    result = {
         "scenario": scenario,
         "samples": problem.stitch.n_samples,
         "step_time_s": step_time,
@@ -115,6 +124,9 @@ def run_benchmarks(*, quick: bool = False, scenario: str = BENCH_SCENARIO) -> di
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numba_threads": _numba_threads()},
         "repeats": reps,
     }
+    _progress("done")
+    _progress.bar.close()
+    return result
 
 
 def _numba_threads() -> int:

@@ -156,18 +156,10 @@ def _cmd_optimise(args: argparse.Namespace) -> None:
         payload["z0"] = None
         payload["H0"] = None
         payload["mode"] = "global"
+        payload["local_minima"] = [{"z": m.z, "H": m.H, "branch": m.branch} for m in result.minima]
     else:
         payload = optimisation_summary(projected_gradient_descent(problem.cost, z0), problem.stitch.n_samples)
         payload["mode"] = "local"
-        result = None
-    if result is not None:
-        payload["local_minima"] = [{"z": m.z, "H": m.H, "branch": m.branch} for m in result.minima]
-    else:
-        payload["local_minima"] = (
-            [{"z": payload["z_opt"], "H": payload["H_opt"], "branch": payload["branch"]}]
-            if payload["H_opt"] is not None
-            else []
-        )
     payload["scenario"] = args.scenario
     _emit(
         payload,

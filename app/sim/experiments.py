@@ -68,6 +68,11 @@ def optimisation_summary(res: DescentResult, samples: int) -> dict[str, Any]:
         "evaluations": res.evaluations,
         "samples": samples,
         "branch": res.branch.as_dict() if res.branch else None,
+        "local_minima": [
+            {"z": [float(v) for v in res.z], "H": float(res.H), "branch": res.branch.as_dict() if res.branch else None}
+        ]
+        if np.isfinite(res.H)
+        else [],
         "history": {"z": res.history_z, "H": res.history_H},
     }
 
