@@ -225,6 +225,27 @@ def _ik(T, kp_a, kp_th, kp_d, R6t, p6t, rcm_excl, q):
 
 
 @_jit
+def _workspace():
+    """Scratch arrays of one per-sample pass: origins, axes, tip, 3 transforms, J, LU, pivots, 2 vectors."""
+    return (
+        np.empty((6, 3)), np.empty((6, 3)), np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)),
+        np.empty((6, 6)), np.empty((6, 6)), np.empty(6, dtype=np.int64), np.empty(6), np.empty(6),
+    )  # fmt: skip
+
+
+@_jit
+def _unit_twist(k, tip, T_bn, v_c, w_s, xh):
+    """x_hat of eq. (9) at sample k: [v_c + w x (p_tip - c); w] normalised; returns its norm."""
+    wx, wy, wz = w_s[k, 0], w_s[k, 1], w_s[k, 2]
+    cx, cy, cz = _cross(wx, wy, wz, tip[0, 3] - T_bn[k, 0, 3], tip[1, 3] - T_bn[k, 1, 3], tip[2, 3] - T_bn[k, 2, 3])
+    xh[0], xh[1], xh[2] = v_c[k, 0] + cx, v_c[k, 1] + cy, v_c[k, 2] + cz
+    xh[3], xh[4], xh[5] = wx, wy, wz
+    nrm = math.sqrt(np.sum(xh * xh))
+    xh /= nrm
+    return nrm
+
+
+@_jit
 def _grasp_pose(z0, z1, radius, arc, R_p2t, flip, out):
     """T_needle_tip(z) of eq. (5) in the tool-tip convention, turned by pi about z if flip."""
     phi = z0 * arc
@@ -270,17 +291,7 @@ def _branch_pass(
     _grasp_pose(z0, z1, radius, arc, R_p2t, flip, Tg)
     T = np.empty((4, 4))
     q = np.empty(6)
-    origins = np.empty((6, 3))
-    axes = np.empty((6, 3))
-    tip = np.empty((4, 4))
-    W1 = np.empty((4, 4))
-    W2 = np.empty((4, 4))
-    W3 = np.empty((4, 4))
-    J = np.empty((6, 6))
-    LU = np.empty((6, 6))
-    piv = np.empty(6, dtype=np.int64)
-    xh = np.empty(6)
-    y = np.empty(6)
+    origins, axes, tip, W1, W2, W3, J, LU, piv, xh, y = _workspace()
     have_prev = False
     for k in range(N):
         for r in range(4):
@@ -328,12 +339,7 @@ def _branch_pass(
                 return
         _frames(q, kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, origins, axes, tip, W1, W2, W3)
         _jacobian(origins, axes, tip, prismatic, J)
-        wx, wy, wz = w_s[k, 0], w_s[k, 1], w_s[k, 2]
-        cx, cy, cz = _cross(wx, wy, wz, T[0, 3] - T_bn[k, 0, 3], T[1, 3] - T_bn[k, 1, 3], T[2, 3] - T_bn[k, 2, 3])
-        xh[0], xh[1], xh[2] = v_c[k, 0] + cx, v_c[k, 1] + cy, v_c[k, 2] + cz
-        xh[3], xh[4], xh[5] = wx, wy, wz
-        nrm = math.sqrt(np.sum(xh * xh))
-        xh /= nrm
+        _unit_twist(k, tip, T_bn, v_c, w_s, xh)
         if not _lu(J, LU, piv):
             sing_path[k] = True
             continue
@@ -397,17 +403,7 @@ def _gradient(
     N = T_bn.shape[0]
     phi = z0 * arc
     tgx, tgy, tgz = 0.0, math.sin(phi), -math.cos(phi)  # needle tangent, needle frame
-    origins = np.empty((6, 3))
-    axes = np.empty((6, 3))
-    tip = np.empty((4, 4))
-    W1 = np.empty((4, 4))
-    W2 = np.empty((4, 4))
-    W3 = np.empty((4, 4))
-    J = np.empty((6, 6))
-    LU = np.empty((6, 6))
-    piv = np.empty(6, dtype=np.int64)
-    xh = np.empty(6)
-    y = np.empty(6)
+    origins, axes, tip, W1, W2, W3, J, LU, piv, xh, y = _workspace()
     lam = np.empty(6)
     V = np.empty((6, 2))
     col = np.empty(6)
@@ -435,11 +431,7 @@ def _gradient(
             _lu_solve(LU, piv, col, tmp)
             dq[:, m] = tmp
         wx, wy, wz = w_s[k, 0], w_s[k, 1], w_s[k, 2]
-        cx, cy, cz = _cross(wx, wy, wz, tip[0, 3] - T_bn[k, 0, 3], tip[1, 3] - T_bn[k, 1, 3], tip[2, 3] - T_bn[k, 2, 3])
-        xh[0], xh[1], xh[2] = v_c[k, 0] + cx, v_c[k, 1] + cy, v_c[k, 2] + cz
-        xh[3], xh[4], xh[5] = wx, wy, wz
-        nrm = math.sqrt(np.sum(xh * xh))
-        xh /= nrm
+        nrm = _unit_twist(k, tip, T_bn, v_c, w_s, xh)
         _lu_solve(LU, piv, xh, y)
         _lu_solve_t(LU, piv, y, lam)
         # joint-limit term
