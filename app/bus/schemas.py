@@ -1,0 +1,320 @@
+"""JSON payloads of the ``needleguide/`` keys: versioned, strict pydantic v2 models.
+
+Every model carries ``"v": 1`` (a reader refuses a version it does not know), forbids unknown fields,
+refuses NaN and infinity, and does not coerce types (``"1"`` is not a number, ``1`` is not a bool).
+``stamp`` is wall-clock UNIX time [s], the clock of the ROS headers. Vectors are JSON arrays: wrenches
+``[fx, fy, fz, tx, ty, tz]`` in N and N·m, grasps ``z = [n, alpha]`` (eq. 5: the arc fraction along the
+needle [-] and the grasp angle about it [rad]). Encode with :func:`encode`, decode with a
+:class:`JsonCodec` (or :func:`decode`), which raises only :class:`~app.bus.errors.MessageRejected`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Annotated, Any, ClassVar, Generic, Literal, Self, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from app.bus.codec import DEFAULT_JSON_MAX_BYTES, check_size
+from app.bus.errors import InvalidKeyError, MessageRejected
+from app.bus.keys import AppKeys, CommandName, ServiceName
+
+__all__ = [
+    "COMMAND_MAX_BYTES",
+    "COMMAND_SCHEMAS",
+    "MAX_COSTMAP_SIDE",
+    "MAX_NUDGE_ROTATION_RAD",
+    "MAX_NUDGE_TRANSLATION_M",
+    "AcceptGrasp",
+    "Branch",
+    "CommandCodec",
+    "Config",
+    "ConfigError",
+    "ConfigSet",
+    "ConfigValue",
+    "Costmap",
+    "Gains",
+    "GraspCandidate",
+    "GraspTaken",
+    "GuidanceEnable",
+    "GuidanceState",
+    "JsonCodec",
+    "NeedleNudge",
+    "Optimum",
+    "Payload",
+    "Reset",
+    "Scenario",
+    "StitchOutcome",
+    "decode",
+    "encode",
+]
+
+MAX_COSTMAP_SIDE = 256  # cells per axis; 256 x 256 fits DEFAULT_JSON_MAX_BYTES only sparsely, 128 x 128 always
+MAX_NUDGE_TRANSLATION_M = 0.05  # [m] one nudge moves the simulated needle by at most 5 cm
+MAX_NUDGE_ROTATION_RAD = 3.141592653589793  # [rad] rotation-vector norm of one nudge
+COMMAND_MAX_BYTES = 16 * 1024  # an operator command is a few hundred bytes
+_MAX_TEXT = 512  # characters in a reason, name or fault description
+
+Stamp = Annotated[float, Field(ge=0.0, description="UNIX time [s]")]
+Text = Annotated[str, Field(max_length=_MAX_TEXT)]
+Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$")]
+GraspZ = tuple[float, float]  # [n [-], alpha [rad]]
+Vector3 = tuple[float, float, float]
+Vector6 = tuple[float, float, float, float, float, float]
+Positive6 = tuple[
+    Annotated[float, Field(gt=0)],
+    Annotated[float, Field(gt=0)],
+    Annotated[float, Field(gt=0)],
+    Annotated[float, Field(gt=0)],
+    Annotated[float, Field(gt=0)],
+    Annotated[float, Field(gt=0)],
+]
+ConfigValue = bool | int | float | str | list[float]
+
+
+class Payload(BaseModel):
+    """Base of every JSON payload: version 1, strict, frozen, no unknown fields, no NaN or infinity."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+
+    v: Literal[1] = 1
+
+
+class Branch(Payload):
+    """Which inverse-kinematics branch a grasp uses (app.grasp.cost.Branch)."""
+
+    jaw_flipped: bool
+    roll_turns: int
+
+
+class GraspCandidate(Payload):
+    z: GraspZ
+    H: float  # cost, eq. 8 [-]
+    branch: Branch
+
+
+class Optimum(Payload):
+    """``needleguide/optimiser/optimum``: z* and the ranked alternatives, or why there is none."""
+
+    stamp: Stamp
+    feasible: bool
+    z_star: GraspZ | None = None
+    H: float | None = None
+    branch: Branch | None = None
+    alternatives: list[GraspCandidate] = Field(default_factory=list, max_length=64)  # ranked, best first, z* excluded
+    reason: Text | None = None  # why no grasp is feasible
+    needle_stamp: Stamp | None = None  # stamp of the needle pose this optimum was computed for
+    solve_time_s: Annotated[float, Field(ge=0.0)] | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Self:
+        present = [self.z_star is not None, self.H is not None, self.branch is not None]
+        if self.feasible and not all(present):
+            raise ValueError("a feasible optimum needs z_star, H and branch")
+        if not self.feasible and (any(present) or self.reason is None):
+            raise ValueError("an infeasible optimum has no z_star, H or branch, and gives a reason")
+        return self
+
+
+class Costmap(Payload):
+    """``needleguide/optimiser/costmap``: ``H[i][j]`` at ``(n[i], alpha[j])``; null where infeasible."""
+
+    stamp: Stamp
+    n: list[float] = Field(min_length=1, max_length=MAX_COSTMAP_SIDE)
+    alpha: list[float] = Field(min_length=1, max_length=MAX_COSTMAP_SIDE)
+    H: list[list[float | None]]
+
+    @model_validator(mode="after")
+    def _shape(self) -> Self:
+        if len(self.H) != len(self.n) or any(len(row) != len(self.alpha) for row in self.H):
+            raise ValueError(f"H must be {len(self.n)} rows of {len(self.alpha)} (len(n) x len(alpha))")
+        return self
+
+
+class GuidanceState(Payload):
+    """``needleguide/guidance/state``, at the loop rate: the cue actually commanded and why."""
+
+    stamp: Stamp
+    seq: Annotated[int, Field(ge=0)]  # +1 per loop period; a gap is a lost message
+    enabled: bool
+    fault: Text | None  # null, or why guidance is off (e.g. "stale MTMR/measured_js")
+    wrench: Vector6  # [N, N·m], tip wrench commanded, base axes; zeros when disabled or faulted
+    distance_m: Annotated[float, Field(ge=0.0)] | None  # to the target grasp; null without a target
+    orientation_error_rad: Annotated[float, Field(ge=0.0)] | None = None
+    energy_J: Annotated[float, Field(ge=0.0)] | None = None  # passivity tank; null when the tank is off
+    status: Literal["ok", "capped", "rate_limited", "nan_input", "stale_input"] = "ok"
+    force_cap_N: Annotated[float, Field(gt=0.0)]
+    torque_cap_Nm: Annotated[float, Field(gt=0.0)]
+    mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
+
+
+class GraspTaken(Payload):
+    """``needleguide/grasp/taken``: the grasp the operator closed the jaws on, projected onto the manifold."""
+
+    stamp: Stamp
+    z: GraspZ
+    branch: Branch
+    H: float | None  # cost at z; null if infeasible
+    distance_m: Annotated[float, Field(ge=0.0)]  # from z* when accepted
+
+
+class StitchOutcome(Payload):
+    """``needleguide/stitch/outcome``: what executing the stitch from the taken grasp did."""
+
+    stamp: Stamp
+    success: bool
+    reason: Text | None = None  # why it failed
+    z: GraspZ
+    max_tracking_error_m: Annotated[float, Field(ge=0.0)]
+    max_orientation_error_rad: Annotated[float, Field(ge=0.0)]
+    joint_limit_hit: bool
+
+
+class AcceptGrasp(Payload):
+    """``needleguide/command/accept_grasp``: close the jaws and take the current grasp."""
+
+    stamp: Stamp
+
+
+class Gains(Payload):
+    """``needleguide/command/gains``: diagonal impedance gains, axes [x, y, z, rx, ry, rz] (Table I units)."""
+
+    stamp: Stamp
+    mass: Positive6  # [kg, kg·m²]
+    stiffness: Positive6  # [N/m, N·m/rad]
+    damping: Positive6  # [N·s/m, N·m·s/rad]
+
+
+class GuidanceEnable(Payload):
+    """``needleguide/command/guidance_enable``: switch the cue on (the explicit re-enable after a fault) or off."""
+
+    stamp: Stamp
+    enabled: bool
+
+
+class Scenario(Payload):
+    """``needleguide/command/scenario``: load a scenario by name."""
+
+    stamp: Stamp
+    name: Name
+
+
+class NeedleNudge(Payload):
+    """``needleguide/command/needle_nudge``: move the simulated needle, world axes."""
+
+    stamp: Stamp
+    translation_m: tuple[
+        Annotated[float, Field(ge=-MAX_NUDGE_TRANSLATION_M, le=MAX_NUDGE_TRANSLATION_M)],
+        Annotated[float, Field(ge=-MAX_NUDGE_TRANSLATION_M, le=MAX_NUDGE_TRANSLATION_M)],
+        Annotated[float, Field(ge=-MAX_NUDGE_TRANSLATION_M, le=MAX_NUDGE_TRANSLATION_M)],
+    ]
+    rotation_rad: Vector3  # rotation vector
+
+    @model_validator(mode="after")
+    def _bounded(self) -> Self:
+        if sum(c * c for c in self.rotation_rad) > MAX_NUDGE_ROTATION_RAD**2:
+            raise ValueError(f"rotation_rad must have norm <= {MAX_NUDGE_ROTATION_RAD:g} rad")
+        return self
+
+
+class Reset(Payload):
+    """``needleguide/command/reset``: back to the scenario's start."""
+
+    stamp: Stamp
+
+
+class Config(Payload):
+    """Reply of ``needleguide/config/<service>/get`` and ``.../set``: the service's settings now."""
+
+    service: ServiceName
+    values: dict[Name, ConfigValue] = Field(max_length=256)
+
+
+class ConfigSet(Payload):
+    """Payload of a query on ``needleguide/config/<service>/set``: the settings to change."""
+
+    values: dict[Name, ConfigValue] = Field(min_length=1, max_length=256)
+
+
+class ConfigError(Payload):
+    """Error reply of a config query: why the service refused."""
+
+    reason: Text
+
+
+COMMAND_SCHEMAS: dict[CommandName, type[Payload]] = {
+    "accept_grasp": AcceptGrasp,
+    "gains": Gains,
+    "guidance_enable": GuidanceEnable,
+    "needle_nudge": NeedleNudge,
+    "reset": Reset,
+    "scenario": Scenario,
+}
+
+P = TypeVar("P", bound=Payload)
+
+
+def _summary(error: ValidationError) -> str:
+    parts = [f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in error.errors()[:3]]
+    more = error.error_count() - len(parts)
+    return "; ".join(parts) + (f" (+{more} more)" if more > 0 else "")
+
+
+@dataclass(frozen=True)
+class JsonCodec(Generic[P]):
+    """Encode/decode one schema; ``decode`` raises only :class:`MessageRejected`."""
+
+    model: type[P]
+    max_bytes: int = DEFAULT_JSON_MAX_BYTES
+    encoding: ClassVar[str] = "application/json"
+
+    @property
+    def type_name(self) -> str:
+        return f"needleguide/{self.model.__name__}/v1"
+
+    def with_max_bytes(self, max_bytes: int) -> JsonCodec[P]:
+        return JsonCodec(self.model, max_bytes)
+
+    def encode(self, message: P) -> bytes:
+        return encode(message)
+
+    def decode(self, payload: bytes, *, key: str) -> P:
+        check_size(key, payload, self.max_bytes)
+        try:
+            return self.model.model_validate_json(payload)
+        except ValidationError as exc:
+            raise MessageRejected(key, f"invalid {self.type_name}: {_summary(exc)}") from exc
+
+    def json_schema(self) -> dict[str, Any]:
+        """The JSON Schema (e.g. for MCAP channels, so Foxglove can show the fields)."""
+        return self.model.model_json_schema()
+
+
+def encode(message: Payload) -> bytes:
+    """UTF-8 JSON bytes of a payload (compact, no NaN: the model refused it on construction)."""
+    return message.model_dump_json().encode()
+
+
+def decode(model: type[P], payload: bytes, *, key: str, max_bytes: int = DEFAULT_JSON_MAX_BYTES) -> P:
+    """Shortcut for ``JsonCodec(model, max_bytes).decode(payload, key=key)``."""
+    return JsonCodec(model, max_bytes).decode(payload, key=key)
+
+
+@dataclass(frozen=True)
+class CommandCodec:
+    """Every operator command on one subscription (``AppKeys.commands_all``): the key's last part picks the schema."""
+
+    app: AppKeys = field(default_factory=AppKeys)
+    max_bytes: int = COMMAND_MAX_BYTES
+    encoding: ClassVar[str] = "application/json"
+    type_name: ClassVar[str] = "needleguide/Command/v1"
+
+    def encode(self, message: Payload) -> bytes:
+        return encode(message)
+
+    def decode(self, payload: bytes, *, key: str) -> Payload:
+        try:
+            name = self.app.command_name(key)
+        except InvalidKeyError as exc:
+            raise MessageRejected(key, str(exc)) from exc
+        return JsonCodec(COMMAND_SCHEMAS[name], self.max_bytes).decode(payload, key=key)
