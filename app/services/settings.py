@@ -1,0 +1,39 @@
+"""Settings of every service: defaults, then ``NEEDLEGUIDE_*`` environment variables, then CLI flags.
+
+One settings class for the whole system so that the launcher and each service process agree; a
+service reads only the fields it needs. Values are validated on load (pydantic-settings).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from app.bus.keys import AppKeys, BusKeys, RobotKeys
+
+__all__ = ["DEFAULT_ROUTER", "Settings"]
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+
+class Settings(BaseSettings):
+    """System settings (environment prefix ``NEEDLEGUIDE_``, e.g. ``NEEDLEGUIDE_SCENARIO=sh26-port``)."""
+
+    model_config = SettingsConfigDict(env_prefix="NEEDLEGUIDE_", extra="forbid", frozen=True)
+
+    connect: str = Field(default=DEFAULT_ROUTER, description="Zenoh endpoint the services connect to")
+    profile: Literal["sim", "dvrk"] = Field(default="sim", description="sim: the simulated dVRK; dvrk: a real one")
+    scenario: str = "paper-exp1"
+    robot_prefix: str = Field(default="", description="zenoh-bridge-ros2dds namespace, e.g. 'dvrk'")
+    psm: str = "PSM1"
+    mtm: str = "MTMR"
+    guidance_rate_hz: float = Field(default=1000.0, gt=0.0, le=2000.0)
+    state_rate_hz: float = Field(default=1000.0, gt=0.0, le=2000.0, description="rate of simulated arm state")
+    teleoperation_scale: float = Field(default=0.2, gt=0.0, le=1.0)
+    guidance_mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
+    stale_periods: int = Field(default=3, ge=1, le=100)
+
+    def bus_keys(self) -> BusKeys:
+        return BusKeys(RobotKeys(prefix=self.robot_prefix, psm=self.psm, mtm=self.mtm), AppKeys())
