@@ -227,6 +227,44 @@ def _cmd_step_response(args: argparse.Namespace) -> None:
     )
 
 
+SERVICE_MODULES = ("sim", "optimiser", "guidance")
+
+
+def _settings(args: argparse.Namespace) -> Any:
+    from pydantic import ValidationError
+
+    from app.services.settings import Settings
+
+    overrides = {k: v for k, v in (("connect", getattr(args, "connect", None)), ("scenario", args.scenario)) if v}
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise NeedleGuideError(f"setting {'.'.join(map(str, err['loc']))}: {err['msg']}") from exc
+
+
+def _cmd_service(args: argparse.Namespace) -> None:
+    import importlib
+
+    settings = _settings(args)
+    module = importlib.import_module(f"app.services.{args.name}")
+    raise SystemExit(module.main(settings))
+
+
+def _cmd_up(args: argparse.Namespace) -> None:
+    from app.services.launcher import HEADLESS_SERVICES, Launcher
+
+    settings = _settings(args)
+    if not args.headless:
+        print("[needleguide] the dashboard and API are not built yet: starting the headless system", file=sys.stderr)
+    launcher = Launcher(settings, services=HEADLESS_SERVICES, listen=args.listen, router=args.router)
+    launcher.start()
+    print(
+        f"[needleguide] bus: {launcher.connect}  scenario: {settings.scenario}  (Ctrl-C stops everything)", flush=True
+    )
+    launcher.run()
+
+
 def _cmd_bench(args: argparse.Namespace) -> None:
     from app.benchmarks import run_benchmarks
 
@@ -288,6 +326,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--offset", type=float, default=None, help="step [m or rad]; default 0.01 m / 0.1 rad")
     p.add_argument("--model-error", type=float, default=0.0, help="fractional error of the plant against the model")
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s]")
+
+    p = add("service", _cmd_service, "run one service process (the launcher starts these)")
+    p.add_argument("name", choices=SERVICE_MODULES)
+    p.add_argument("--connect", default=None, metavar="ENDPOINT", help="zenoh router, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--scenario", default=None)
+
+    p = add("up", _cmd_up, "run the whole system: router, simulated dVRK, optimiser, guidance")
+    p.add_argument("--headless", action="store_true", help="no UI or API (the default until they exist)")
+    p.add_argument("--scenario", default=None)
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT", help="embedded router endpoint")
+    p.add_argument("--router", default=None, metavar="ENDPOINT", help="use this external router instead")
 
     p = add("bench", _cmd_bench, "performance figures, all measured in this run")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import re
 import socket
 import threading
 import time
@@ -23,6 +22,7 @@ import zenoh
 
 from app.bus.codec import Codec
 from app.bus.counters import MessageCounters
+from app.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, check_endpoints, tcp_endpoint
 from app.bus.errors import BusTimeout, MessageRejected, RemoteError, SessionError
 from app.bus.keys import AppKeys, ServiceName
 from app.bus.schemas import Config, ConfigError, ConfigSet, ConfigValue, JsonCodec
@@ -56,9 +56,7 @@ __all__ = [
     "watch_alive",
 ]
 
-DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"  # the launcher's embedded router (and zenohd's default port)
 Mode = Literal["client", "peer", "router"]
-_ENDPOINT = re.compile(r"^(tcp|tls)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):\d{1,5}(#.*)?$")
 _log = logging.getLogger("app.bus")
 # Express samples travel one per batch, and zenoh's default queue holds 2 batches per priority: a 1 kHz
 # stream then drops whenever the sending thread is descheduled for ~2 ms (seen on this 2-core machine).
@@ -71,11 +69,6 @@ T = TypeVar("T")
 # ---------------------------------------------------------------------------------------------- sessions
 
 
-def tcp_endpoint(host: str, port: int) -> str:
-    """``tcp/HOST:PORT`` (IPv6 hosts bracketed)."""
-    return f"tcp/[{host}]:{port}" if ":" in host else f"tcp/{host}:{port}"
-
-
 def free_tcp_port(host: str = "127.0.0.1") -> int:
     """A TCP port the OS just reported free on ``host`` (for tests; another process may still take it)."""
     with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
@@ -83,19 +76,11 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
         return int(probe.getsockname()[1])
 
 
-def _endpoints(what: str, endpoints: str | Sequence[str]) -> list[str]:
-    items = [endpoints] if isinstance(endpoints, str) else list(endpoints)
-    for endpoint in items:
-        if not _ENDPOINT.match(endpoint):
-            raise SessionError(f"{what} endpoint {endpoint!r} is not explicit: use tcp/HOST:PORT or tls/HOST:PORT")
-    return items
-
-
 def session_config(
     *, mode: Mode = "client", connect: str | Sequence[str] = (), listen: str | Sequence[str] = ()
 ) -> zenoh.Config:
     """The one Zenoh configuration of NeedleGuide: explicit endpoints, multicast scouting off."""
-    connect_list, listen_list = _endpoints("connect", connect), _endpoints("listen", listen)
+    connect_list, listen_list = check_endpoints("connect", connect), check_endpoints("listen", listen)
     if mode not in ("client", "peer", "router"):
         raise SessionError(f"mode {mode!r} is not one of client, peer, router")
     if mode == "client" and not connect_list:

@@ -8,14 +8,16 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, check_endpoints
+from app.bus.errors import SessionError
 from app.bus.keys import AppKeys, BusKeys, RobotKeys
 
 __all__ = ["DEFAULT_ROUTER", "Settings"]
 
-DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+DEFAULT_ROUTER = DEFAULT_ROUTER_ENDPOINT
 
 
 class Settings(BaseSettings):
@@ -34,6 +36,15 @@ class Settings(BaseSettings):
     teleoperation_scale: float = Field(default=0.2, gt=0.0, le=1.0)
     guidance_mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
     stale_periods: int = Field(default=3, ge=1, le=100)
+
+    @field_validator("connect")
+    @classmethod
+    def _explicit(cls, endpoint: str) -> str:
+        try:
+            check_endpoints("connect", endpoint)
+        except SessionError as exc:
+            raise ValueError(str(exc)) from exc
+        return endpoint
 
     def bus_keys(self) -> BusKeys:
         return BusKeys(RobotKeys(prefix=self.robot_prefix, psm=self.psm, mtm=self.mtm), AppKeys())

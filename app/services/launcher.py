@@ -1,0 +1,168 @@
+"""``needleguide up``: the whole system on one machine, each service in its own OS process.
+
+On the embedded default the launcher opens a Zenoh router inside its own process (listening on
+``tcp/127.0.0.1:7447`` unless told otherwise; multicast scouting off), then starts one process per
+service with ``needleguide service NAME --connect ENDPOINT`` and supervises them: a service that
+exits is restarted (with a back-off that grows to ``MAX_BACKOFF_S`` if it keeps dying), the others keep
+running, and every restart is printed. With ``router=`` the services connect to a standard Zenoh
+router (``zenohd`` or the ``eclipse/zenoh`` image) instead and nothing else changes. Ctrl-C (or
+SIGTERM) stops everything: SIGTERM to each child, SIGKILL after ``STOP_TIMEOUT_S``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+from app.services.settings import DEFAULT_ROUTER, Settings
+
+__all__ = ["HEADLESS_SERVICES", "Launcher", "ManagedService", "service_command"]
+
+HEADLESS_SERVICES: tuple[str, ...] = ("sim", "optimiser", "guidance")
+MIN_BACKOFF_S = 0.5
+MAX_BACKOFF_S = 5.0
+STABLE_AFTER_S = 10.0  # a service that ran this long has its back-off reset
+STOP_TIMEOUT_S = 3.0
+
+
+def service_command(name: str, connect: str) -> list[str]:
+    """The command line of one service process (the same that docker/compose files use)."""
+    return [sys.executable, "-m", "app.cli", "service", name, "--connect", connect]
+
+
+def _environment(settings: Settings) -> dict[str, str]:
+    """The launcher's settings, handed to the children as ``NEEDLEGUIDE_*`` variables."""
+    env = dict(os.environ)
+    for name, value in settings.model_dump().items():
+        if name != "connect":
+            env[f"NEEDLEGUIDE_{name.upper()}"] = str(value)
+    return env
+
+
+@dataclass
+class ManagedService:
+    name: str
+    process: subprocess.Popen[bytes] | None = None
+    started_at: float = 0.0
+    restarts: int = 0
+    backoff_s: float = MIN_BACKOFF_S
+    next_start: float = 0.0
+    exit_codes: list[int] = field(default_factory=list)
+
+    @property
+    def pid(self) -> int | None:
+        return self.process.pid if self.process is not None else None
+
+
+class Launcher:
+    """Starts the router and the services, supervises them, and stops them cleanly."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        *,
+        services: Sequence[str] = HEADLESS_SERVICES,
+        listen: str = DEFAULT_ROUTER,
+        router: str | None = None,
+        out: TextIO | None = None,
+        command: Callable[[str, str], list[str]] = service_command,
+    ) -> None:
+        self.settings = settings
+        self.listen = listen
+        self.external_router = router
+        self.connect = router or listen
+        self.services = {name: ManagedService(name) for name in services}
+        self.out = out or sys.stdout
+        self.command = command
+        self.stop_event = threading.Event()
+        self._router: Any = None
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        if self.external_router is None:
+            from app.bus.session import start_router
+
+            self._router = start_router(self.listen)
+            self._say(f"zenoh router listening on {self.listen} (embedded, multicast scouting off)")
+        else:
+            self._say(f"using the zenoh router at {self.external_router}")
+        for service in self.services.values():
+            self._spawn(service)
+
+    def supervise_once(self, now: float | None = None) -> None:
+        """Restart any service that has exited (after its back-off)."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            for service in self.services.values():
+                proc = service.process
+                if proc is not None and proc.poll() is not None:
+                    code = proc.returncode
+                    service.exit_codes.append(code)
+                    ran = now - service.started_at
+                    service.backoff_s = (
+                        MIN_BACKOFF_S if ran > STABLE_AFTER_S else min(MAX_BACKOFF_S, service.backoff_s * 2)
+                    )
+                    service.next_start = now + service.backoff_s
+                    service.process = None
+                    self._say(
+                        f"service {service.name} exited with code {code} after {ran:.1f} s; "
+                        f"restarting in {service.backoff_s:.1f} s"
+                    )
+                if service.process is None and now >= service.next_start and not self.stop_event.is_set():
+                    service.restarts += 1 if service.exit_codes else 0
+                    self._spawn(service)
+
+    def run(self, poll_s: float = 0.1) -> None:
+        """Supervise until :meth:`stop` is called or SIGINT/SIGTERM arrives (main thread only)."""
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self.stop_event.set())
+        while not self.stop_event.wait(poll_s):
+            self.supervise_once()
+        self.stop()
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        with self._lock:
+            running = [s.process for s in self.services.values() if s.process is not None]
+            for proc in running:
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGTERM)
+            deadline = time.monotonic() + STOP_TIMEOUT_S
+            for proc in running:
+                try:
+                    proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            for service in self.services.values():
+                service.process = None
+        if self._router is not None:
+            self._router.close()
+            self._router = None
+        self._say("stopped")
+
+    # ------------------------------------------------------------------ helpers
+    def _spawn(self, service: ManagedService) -> None:
+        service.process = subprocess.Popen(self.command(service.name, self.connect), env=_environment(self.settings))
+        service.started_at = time.monotonic()
+        again = f" (restart #{service.restarts})" if service.restarts else ""
+        self._say(f"started {service.name} (pid {service.process.pid}){again}")
+
+    def _say(self, line: str) -> None:
+        print(f"[needleguide] {line}", file=self.out, flush=True)
+
+    def __enter__(self) -> Launcher:
+        self.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.stop()

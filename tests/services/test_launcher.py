@@ -1,0 +1,94 @@
+"""The launcher: an embedded router, one process per service, restarts that show, clean stop."""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import sys
+import time
+
+import pytest
+
+from app.bus.session import free_tcp_port, open_session, tcp_endpoint
+from app.services.launcher import Launcher, service_command
+from app.services.settings import Settings
+
+
+def _sleeper(name: str, connect: str) -> list[str]:
+    # A stand-in service: a real process that runs until signalled and prints where it would connect.
+    return [sys.executable, "-c", f"import time,sys; print('{name} {connect}'); sys.stdout.flush(); time.sleep(120)"]
+
+
+def _wait(predicate, timeout_s: float = 10.0) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_service_command_is_the_cli_invocation() -> None:
+    assert service_command("guidance", "tcp/127.0.0.1:7447")[1:] == [
+        "-m", "app.cli", "service", "guidance", "--connect", "tcp/127.0.0.1:7447",
+    ]  # fmt: skip
+
+
+def test_embedded_router_accepts_clients_and_a_killed_service_is_restarted_alone() -> None:
+    endpoint = tcp_endpoint("127.0.0.1", free_tcp_port())
+    out = io.StringIO()
+    launcher = Launcher(Settings(), services=("sim", "optimiser"), listen=endpoint, out=out, command=_sleeper)
+    with launcher:
+        with open_session(connect=endpoint):  # the router is up and reachable
+            pass
+        sim, optimiser = launcher.services["sim"], launcher.services["optimiser"]
+        optimiser_pid, sim_pid = optimiser.pid, sim.pid
+        assert sim_pid is not None
+        os.kill(sim_pid, signal.SIGKILL)
+        assert _wait(lambda: launcher.supervise_once() or sim.pid not in (None, sim_pid))
+        assert sim.restarts == 1
+        assert sim.exit_codes == [-signal.SIGKILL]
+        assert optimiser.pid == optimiser_pid  # the others keep running
+        assert "service sim exited with code -9" in out.getvalue()
+        assert "started sim" in out.getvalue() and "(restart #1)" in out.getvalue()
+    assert all(s.process is None for s in launcher.services.values())
+    assert "stopped" in out.getvalue()
+
+
+def test_a_service_that_keeps_dying_backs_off() -> None:
+    endpoint = tcp_endpoint("127.0.0.1", free_tcp_port())
+
+    def crasher(name: str, connect: str) -> list[str]:
+        return [sys.executable, "-c", "raise SystemExit(7)"]
+
+    launcher = Launcher(Settings(), services=("sim",), listen=endpoint, out=io.StringIO(), command=crasher)
+    with launcher:
+        sim = launcher.services["sim"]
+        assert _wait(lambda: launcher.supervise_once() or len(sim.exit_codes) >= 3, timeout_s=20)
+        assert set(sim.exit_codes) == {7}
+        assert sim.backoff_s > 1.0  # 0.5 s, doubled per quick death
+
+
+def test_services_get_the_settings_in_their_environment(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    endpoint = tcp_endpoint("127.0.0.1", free_tcp_port())
+    marker = tmp_path / "env.txt"
+
+    def env_dump(name: str, connect: str) -> list[str]:
+        code = f"import os; open({str(marker)!r}, 'w').write(os.environ['NEEDLEGUIDE_SCENARIO'])"
+        return [sys.executable, "-c", code + "; import time; time.sleep(60)"]
+
+    with Launcher(
+        Settings(scenario="sh26-port"), services=("sim",), listen=endpoint, out=io.StringIO(), command=env_dump
+    ):
+        assert _wait(lambda: marker.exists() and marker.read_text() == "sh26-port")
+
+
+def test_unknown_service_and_bad_endpoint_are_refused_by_the_cli(capsys) -> None:  # type: ignore[no-untyped-def]
+    from app.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["service", "nope"])
+    assert exc.value.code == 2
+    assert main(["service", "sim", "--connect", "nowhere"]) == 2
+    assert "not explicit" in capsys.readouterr().err
