@@ -1,0 +1,169 @@
+"""A headless NeedleGuide for scripts and tests: the whole system on a free port, driven over the bus.
+
+    with HeadlessSystem(Settings(scenario="paper-exp1")) as system:
+        optimum = system.wait_for(system.keys.app.optimiser_optimum, JsonCodec(Optimum), lambda m: m.feasible)
+
+The system is the real one (the launcher, its embedded router, one OS process per service); the
+harness adds a client session and waits on events (liveliness tokens, received samples), never on
+fixed sleeps. ``tests/conftest.py`` wraps it in a pytest fixture.
+"""
+
+from __future__ import annotations
+
+import io
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, Generic, TypeVar
+
+from app.bus.codec import Codec
+from app.bus.counters import MessageCounters
+from app.bus.errors import BusTimeout
+from app.services.launcher import HEADLESS_SERVICES, Launcher, service_command
+from app.services.settings import Settings
+
+__all__ = ["Expectation", "HeadlessSystem"]
+
+T = TypeVar("T")
+START_TIMEOUT_S = 60.0  # first start compiles the optimiser's kernel if its cache is cold
+
+
+class HeadlessSystem:
+    """The launcher on a free loopback port plus a client session to drive it."""
+
+    def __init__(
+        self,
+        settings: Settings | None = None,
+        *,
+        services: Sequence[str] = HEADLESS_SERVICES,
+        command: Callable[[str, str], list[str]] = service_command,
+    ) -> None:
+        from app.bus.session import free_tcp_port, tcp_endpoint
+
+        self.endpoint = tcp_endpoint("127.0.0.1", free_tcp_port())
+        base = settings or Settings()
+        self.settings = base.model_copy(update={"connect": self.endpoint})
+        self.keys = self.settings.bus_keys()
+        self.log = io.StringIO()
+        self.launcher = Launcher(self.settings, services=services, listen=self.endpoint, out=self.log, command=command)
+        self.counters = MessageCounters()
+        self.session: Any = None
+        self._alive: set[str] = set()
+        self._alive_changed = threading.Condition()
+        self._closers: list[Callable[[], None]] = []
+        self._supervisor: threading.Thread | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self, timeout_s: float = START_TIMEOUT_S) -> HeadlessSystem:
+        from app.bus.session import open_session, watch_alive
+
+        self.launcher.start()
+        self.session = open_session(connect=self.endpoint)
+        watcher = watch_alive(self.session, self.keys.app, self._on_alive)
+        self._closers.append(getattr(watcher, "undeclare", lambda: None))
+        self._supervisor = threading.Thread(target=self._supervise, name="harness-supervisor", daemon=True)
+        self._supervisor.start()
+        self.wait_alive(list(self.launcher.services), timeout_s)
+        return self
+
+    def stop(self) -> None:
+        self.launcher.stop_event.set()
+        if self._supervisor is not None:
+            self._supervisor.join(timeout=2.0)
+        for closer in reversed(self._closers):
+            closer()
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        self.launcher.stop()
+
+    def __enter__(self) -> HeadlessSystem:
+        return self.start()
+
+    def __exit__(self, *_: object) -> None:
+        self.stop()
+
+    def _supervise(self) -> None:
+        while not self.launcher.stop_event.wait(0.05):
+            self.launcher.supervise_once()
+
+    # ------------------------------------------------------------------ liveliness
+    def _on_alive(self, service: str, alive: bool) -> None:
+        with self._alive_changed:
+            (self._alive.add if alive else self._alive.discard)(service)
+            self._alive_changed.notify_all()
+
+    def alive(self) -> set[str]:
+        with self._alive_changed:
+            return set(self._alive)
+
+    def wait_alive(self, services: Sequence[str], timeout_s: float = START_TIMEOUT_S, *, alive: bool = True) -> None:
+        """Wait until every service in ``services`` has (or, with alive=False, has lost) its token."""
+        deadline = time.monotonic() + timeout_s
+        with self._alive_changed:
+            while any((s in self._alive) != alive for s in services):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    missing = sorted(set(services) - self._alive) if alive else sorted(self._alive & set(services))
+                    raise BusTimeout(self.keys.app.alive_all, timeout_s, f"liveliness change for {missing}")
+                self._alive_changed.wait(remaining)
+
+    # ------------------------------------------------------------------ traffic
+    def publish(self, key: str, codec: Codec[T], message: T) -> None:
+        from app.bus.session import EVENT, declare_publisher
+
+        with declare_publisher(self.session, key, codec, qos=EVENT) as pub:
+            pub.wait_for_subscribers(5.0)
+            pub.put(message)
+
+    def expect(self, key: str, codec: Codec[T], predicate: Callable[[T], bool] = lambda _m: True) -> Expectation[T]:
+        """Start listening on ``key`` now; ``.wait()`` later returns the first message that satisfies
+        ``predicate``. Declare the expectation before triggering what should produce the message."""
+        return Expectation(self, key, codec, predicate)
+
+    def wait_for(
+        self,
+        key: str,
+        codec: Codec[T],
+        predicate: Callable[[T], bool] = lambda _m: True,
+        timeout_s: float = 30.0,
+    ) -> T:
+        """The first message on ``key`` that satisfies ``predicate``; :class:`BusTimeout` if none comes."""
+        with self.expect(key, codec, predicate) as expectation:
+            return expectation.wait(timeout_s)
+
+
+class Expectation(Generic[T]):
+    """A subscriber waiting for the first message on one key that satisfies a predicate."""
+
+    def __init__(self, system: HeadlessSystem, key: str, codec: Codec[T], predicate: Callable[[T], bool]) -> None:
+        from app.bus.session import declare_subscriber
+
+        self.key = key
+        self.predicate = predicate
+        self.messages: list[T] = []
+        self._event = threading.Event()
+        self._subscriber = declare_subscriber(system.session, key, codec, self._on_message, counters=system.counters)
+
+    def _on_message(self, received: Any) -> None:
+        if not self._event.is_set() and self.predicate(received.message):
+            self.messages.append(received.message)
+            self._event.set()
+
+    @property
+    def done(self) -> bool:
+        return self._event.is_set()
+
+    def wait(self, timeout_s: float = 30.0) -> T:
+        if not self._event.wait(timeout_s):
+            raise BusTimeout(self.key, timeout_s, "matching message")
+        return self.messages[0]
+
+    def close(self) -> None:
+        self._subscriber.close()
+
+    def __enter__(self) -> Expectation[T]:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
