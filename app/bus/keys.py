@@ -30,10 +30,11 @@ __all__ = [
 
 APP_ROOT = "needleguide"
 
-ServiceName = Literal["api", "dashboard", "guidance", "launcher", "optimiser", "recorder", "sim", "tracker"]
+ServiceName = Literal["api", "dashboard", "grasp", "guidance", "launcher", "optimiser", "recorder", "sim", "tracker"]
 SERVICE_NAMES: tuple[ServiceName, ...] = (
     "api",
     "dashboard",
+    "grasp",
     "guidance",
     "launcher",
     "optimiser",
@@ -215,6 +216,11 @@ class AppKeys:
     def stitch_outcome(self) -> str:
         return self._key("stitch", "outcome")
 
+    @property
+    def sim_hand(self) -> str:
+        """The simulated operator's hand (simulator only; payload :class:`~app.bus.schemas.SimHand`)."""
+        return self._key("sim", "hand")
+
     def command(self, name: CommandName) -> str:
         return self._key("command", _member("command name", name, COMMAND_NAMES))
 
@@ -258,6 +264,7 @@ class AppKeys:
             "guidance_state": self.guidance_state,
             "grasp_taken": self.grasp_taken,
             "stitch_outcome": self.stitch_outcome,
+            "sim_hand": self.sim_hand,
         }
         out.update({f"command_{name}": self.command(name) for name in COMMAND_NAMES})
         return out

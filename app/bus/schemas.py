@@ -23,6 +23,8 @@ __all__ = [
     "COMMAND_MAX_BYTES",
     "COMMAND_SCHEMAS",
     "MAX_COSTMAP_SIDE",
+    "MAX_GRIPPER_RAD",
+    "MAX_HAND_REACH_S",
     "MAX_NUDGE_ROTATION_RAD",
     "MAX_NUDGE_TRANSLATION_M",
     "AcceptGrasp",
@@ -39,11 +41,14 @@ __all__ = [
     "GuidanceEnable",
     "GuidanceState",
     "JsonCodec",
+    "LoopStats",
     "NeedleNudge",
     "Optimum",
     "Payload",
+    "Pose",
     "Reset",
     "Scenario",
+    "SimHand",
     "StitchOutcome",
     "decode",
     "encode",
@@ -53,6 +58,8 @@ MAX_COSTMAP_SIDE = 256  # cells per axis; 256 x 256 fits DEFAULT_JSON_MAX_BYTES 
 MAX_NUDGE_TRANSLATION_M = 0.05  # [m] one nudge moves the simulated needle by at most 5 cm
 MAX_NUDGE_ROTATION_RAD = 3.141592653589793  # [rad] rotation-vector norm of one nudge
 COMMAND_MAX_BYTES = 16 * 1024  # an operator command is a few hundred bytes
+MAX_HAND_REACH_S = 30.0  # [s] longest reach the simulated hand accepts
+MAX_GRIPPER_RAD = 1.2  # [rad] about 70 degrees, beyond the MTM gripper's 60-degree opening
 _MAX_TEXT = 512  # characters in a reason, name or fault description
 
 Stamp = Annotated[float, Field(ge=0.0, description="UNIX time [s]")]
@@ -93,6 +100,20 @@ class GraspCandidate(Payload):
     branch: Branch
 
 
+class Pose(Payload):
+    """A frame's pose in another: position [m] and unit quaternion [x, y, z, w] (as ROS)."""
+
+    position_m: Vector3
+    quaternion_xyzw: tuple[float, float, float, float]
+
+    @model_validator(mode="after")
+    def _unit(self) -> Self:
+        norm2 = sum(c * c for c in self.quaternion_xyzw)
+        if abs(norm2 - 1.0) > 2e-3:  # |q| = 1 +- 1e-3, the CDR messages' tolerance
+            raise ValueError("quaternion_xyzw must be a unit quaternion (norm 1 +- 1e-3)")
+        return self
+
+
 class Optimum(Payload):
     """``needleguide/optimiser/optimum``: z* and the ranked alternatives, or why there is none."""
 
@@ -105,14 +126,18 @@ class Optimum(Payload):
     reason: Text | None = None  # why no grasp is feasible
     needle_stamp: Stamp | None = None  # stamp of the needle pose this optimum was computed for
     solve_time_s: Annotated[float, Field(ge=0.0)] | None = None
+    # PSM tool-tip pose of z* in the PSM base (RCM) frame, needle at needle_stamp's pose (stitch start, s = 0),
+    # on z*'s branch: the guidance maps it through eq. 18 to its MTM target. Optional: added in v1, readers of
+    # older senders see None.
+    T_psmbase_tip: Pose | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> Self:
         present = [self.z_star is not None, self.H is not None, self.branch is not None]
         if self.feasible and not all(present):
             raise ValueError("a feasible optimum needs z_star, H and branch")
-        if not self.feasible and (any(present) or self.reason is None):
-            raise ValueError("an infeasible optimum has no z_star, H or branch, and gives a reason")
+        if not self.feasible and (any(present) or self.T_psmbase_tip is not None or self.reason is None):
+            raise ValueError("an infeasible optimum has no z_star, H, branch or T_psmbase_tip, and gives a reason")
         return self
 
 
@@ -131,6 +156,16 @@ class Costmap(Payload):
         return self
 
 
+class LoopStats(Payload):
+    """Timing of the guidance loop, in each :class:`GuidanceState` (read by ``needleguide bench bus``)."""
+
+    latency_s: Annotated[float, Field(ge=0.0)] | None  # MTM state arrival -> command publish, this period
+    compute_s: Annotated[float, Field(ge=0.0)]  # work of this period, inputs read to state published
+    loops: Annotated[int, Field(ge=0)]  # periods run since the service started
+    deadline_misses: Annotated[int, Field(ge=0)]  # periods whose work ended after the period did (cumulative)
+    rejected: Annotated[int, Field(ge=0)]  # input messages refused so far (malformed, NaN, oversized, wrong shape)
+
+
 class GuidanceState(Payload):
     """``needleguide/guidance/state``, at the loop rate: the cue actually commanded and why."""
 
@@ -146,16 +181,24 @@ class GuidanceState(Payload):
     force_cap_N: Annotated[float, Field(gt=0.0)]
     torque_cap_Nm: Annotated[float, Field(gt=0.0)]
     mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
+    stats: LoopStats | None = None  # optional: added in v1, older senders leave it out
 
 
 class GraspTaken(Payload):
-    """``needleguide/grasp/taken``: the grasp the operator closed the jaws on, projected onto the manifold."""
+    """``needleguide/grasp/taken``: the grasp the operator closed the jaws on, projected onto the manifold.
+
+    Published for every accept attempt: ``accepted`` false (and ``message`` saying how far off) when the
+    tool was outside the capture tolerance; then no stitch follows."""
 
     stamp: Stamp
     z: GraspZ
     branch: Branch
     H: float | None  # cost at z; null if infeasible
     distance_m: Annotated[float, Field(ge=0.0)]  # from z* when accepted
+    accepted: bool = True
+    position_residual_mm: Annotated[float, Field(ge=0.0)] | None = None  # tool to the nearest grasp
+    angle_residual_deg: Annotated[float, Field(ge=0.0)] | None = None
+    message: Text | None = None
 
 
 class StitchOutcome(Payload):
@@ -221,6 +264,27 @@ class Reset(Payload):
     """``needleguide/command/reset``: back to the scenario's start."""
 
     stamp: Stamp
+
+
+class SimHand(Payload):
+    """``needleguide/sim/hand``: where the simulated operator's hand reaches (simulator only).
+
+    ``z`` (an intended grasp [n, alpha], reached through the teleoperation mapping of eq. 18) or
+    ``mtm_pose`` (an MTM tip pose in the MTM base frame), not both; neither: the hand lets go of the master.
+    ``gripper_rad``: the gripper angle to hold; null lets the hand open and pinch on arrival.
+    """
+
+    stamp: Stamp
+    z: GraspZ | None = None
+    mtm_pose: Pose | None = None
+    gripper_rad: Annotated[float, Field(ge=0.0, le=MAX_GRIPPER_RAD)] | None = None
+    reach_duration_s: Annotated[float, Field(gt=0.0, le=MAX_HAND_REACH_S)] = 2.0
+
+    @model_validator(mode="after")
+    def _one_target(self) -> Self:
+        if self.z is not None and self.mtm_pose is not None:
+            raise ValueError("give z or mtm_pose, not both")
+        return self
 
 
 class Config(Payload):

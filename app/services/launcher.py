@@ -25,7 +25,7 @@ from app.services.settings import DEFAULT_ROUTER, Settings
 
 __all__ = ["HEADLESS_SERVICES", "Launcher", "ManagedService", "service_command"]
 
-HEADLESS_SERVICES: tuple[str, ...] = ("sim", "optimiser", "guidance")
+HEADLESS_SERVICES: tuple[str, ...] = ("sim", "optimiser", "guidance", "grasp")
 MIN_BACKOFF_S = 0.5
 MAX_BACKOFF_S = 5.0
 STABLE_AFTER_S = 10.0  # a service that ran this long has its back-off reset

@@ -1,0 +1,163 @@
+"""The grasp service: judges each ``accept_grasp`` against the live PSM and needle, runs the stitch.
+
+On ``needleguide/command/accept_grasp`` it takes the newest PSM tool pose (``PSM1/measured_cp``, PSM
+base frame), joints (``PSM1/measured_js``) and needle pose (``needle/measured_cp``, world frame),
+projects the tool onto the grasp manifold and publishes ``needleguide/grasp/taken`` (accepted or not,
+z, residuals, the message). An accepted grasp is then executed — the post-grasp stitch with CLIK and
+saturation on the PSM's own branch — and ``needleguide/stitch/outcome`` is published. The work runs in
+this process's own thread: a stitch takes a fraction of a second of computation, which must never sit
+in the guidance loop's process.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import numpy as np
+
+from app.bus.cdr import JOINT_STATE, POSE_STAMPED
+from app.bus.messages import JointStateMsg, PoseMsg
+from app.bus.schemas import AcceptGrasp, Branch, GraspTaken, JsonCodec, Optimum, StitchOutcome
+from app.control.grasp_acceptance import GraspAttempt, attempt_grasp
+from app.errors import NeedleGuideError
+from app.grasp.problem import GraspProblem
+from app.kinematics.se3 import Array, transform_inverse
+from app.services.runtime import ServiceContext, run_service
+from app.services.settings import Settings
+
+__all__ = ["GraspReferee", "main"]
+
+MAX_STATE_AGE_S = 0.5  # PSM and needle poses older than this are not judged
+
+
+class GraspReferee:
+    """Subscriptions, publishers and the worker thread of the grasp service."""
+
+    def __init__(self, ctx: ServiceContext, problem: GraspProblem) -> None:
+        from app.bus.session import EVENT, declare_latest, declare_publisher, declare_subscriber
+
+        self.ctx = ctx
+        self.problem = problem
+        robot, app = ctx.keys.robot, ctx.keys.app
+        self._psm_cp = declare_latest(ctx.session, robot.psm_measured_cp, POSE_STAMPED, counters=ctx.counters)
+        self._psm_js = declare_latest(ctx.session, robot.psm_measured_js, JOINT_STATE, counters=ctx.counters)
+        self._needle = declare_latest(ctx.session, robot.needle_measured_cp, POSE_STAMPED, counters=ctx.counters)
+        self._optimum = declare_latest(ctx.session, app.optimiser_optimum, JsonCodec(Optimum), counters=ctx.counters)
+        self._taken = declare_publisher(ctx.session, app.grasp_taken, JsonCodec(GraspTaken), qos=EVENT)
+        self._outcome = declare_publisher(ctx.session, app.stitch_outcome, JsonCodec(StitchOutcome), qos=EVENT)
+        self._requests: queue.Queue[AcceptGrasp] = queue.Queue(maxsize=4)
+        self._command = declare_subscriber(
+            ctx.session, app.command("accept_grasp"), JsonCodec(AcceptGrasp), self._on_accept, counters=ctx.counters
+        )
+        for closer in (
+            self._psm_cp,
+            self._psm_js,
+            self._needle,
+            self._optimum,
+            self._taken,
+            self._outcome,
+            self._command,
+        ):
+            ctx.on_close(closer.close)
+
+    def _on_accept(self, received: object) -> None:
+        try:
+            self._requests.put_nowait(received.message)  # type: ignore[attr-defined]
+        except queue.Full:
+            self.ctx.log.warning("accept_grasp dropped: %d attempts already queued", self._requests.maxsize)
+
+    def run(self) -> None:
+        while not self.ctx.stop.is_set():
+            try:
+                self._requests.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            try:
+                self.judge()
+            except NeedleGuideError as exc:
+                self.ctx.log.warning("accept_grasp refused: %s", exc)
+
+    # ------------------------------------------------------------------ one attempt
+    def _fresh(self, latest: object, what: str) -> object:
+        received = latest.get()  # type: ignore[attr-defined]
+        if received is None or time.monotonic() - received.arrival_s > MAX_STATE_AGE_S:
+            raise NeedleGuideError(f"no fresh {what} (newer than {MAX_STATE_AGE_S} s) to judge the grasp against")
+        return received.message
+
+    def judge(self) -> GraspAttempt:
+        tip: PoseMsg = self._fresh(self._psm_cp, "PSM1/measured_cp")  # type: ignore[assignment]
+        joints: JointStateMsg = self._fresh(self._psm_js, "PSM1/measured_js")  # type: ignore[assignment]
+        needle: PoseMsg = self._fresh(self._needle, "needle/measured_cp")  # type: ignore[assignment]
+        T_base_needle = transform_inverse(self.problem.stitch.T_world_base) @ needle.to_transform()
+        attempt = attempt_grasp(
+            self.problem, T_base_needle, tip.to_transform(), np.asarray(joints.position, dtype=float)
+        )
+        self._publish(attempt)
+        return attempt
+
+    def _z_star(self) -> Array | None:
+        received = self._optimum.get()
+        if received is None or not received.message.feasible or received.message.z_star is None:
+            return None
+        return np.asarray(received.message.z_star, dtype=float)
+
+    def _publish(self, attempt: GraspAttempt) -> None:
+        acc = attempt.acceptance
+        z = acc.z_taken
+        batch = self.problem.cost.evaluate(self.problem.manifold.clip(z))
+        z_star = self._z_star()
+        distance = 0.0
+        if z_star is not None:
+            T_a, T_b = self.problem.manifold.T_needle_tip(z), self.problem.manifold.T_needle_tip(z_star)
+            distance = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+        # The branch the PSM is on when it executes, else the cheapest one, else the jaw orientation alone.
+        on = attempt.execution.plan.branch if attempt.execution is not None else batch.branch(0)
+        branch = (
+            Branch(jaw_flipped=on.jaw_flipped, roll_turns=on.roll_turns)
+            if on
+            else Branch(jaw_flipped=acc.jaw_flipped, roll_turns=0)
+        )
+        self._taken.put(
+            GraspTaken(
+                stamp=time.time(),
+                z=(float(z[0]), float(z[1])),
+                branch=branch,
+                H=float(batch.H[0]) if batch.feasible[0] else None,
+                distance_m=distance,
+                accepted=acc.accepted,
+                position_residual_mm=acc.position_residual_mm,
+                angle_residual_deg=acc.angle_residual_deg,
+                message=acc.message,
+            )
+        )
+        self.ctx.log.info("%s", acc.message)
+        if attempt.execution is None:
+            return
+        summary = attempt.execution.summary()
+        hit = bool(summary["joint_limit_hit"])
+        self._outcome.put(
+            StitchOutcome(
+                stamp=time.time(),
+                success=not hit,
+                reason=f"joints {summary['saturated_joints']} saturated" if hit else None,
+                z=(float(z[0]), float(z[1])),
+                max_tracking_error_m=float(summary["max_tracking_error_m"]),  # type: ignore[arg-type]
+                max_orientation_error_rad=float(summary["max_orientation_error_rad"]),  # type: ignore[arg-type]
+                joint_limit_hit=hit,
+            )
+        )
+
+
+def _body(ctx: ServiceContext) -> None:
+    problem = GraspProblem.from_name(ctx.settings.scenario)
+    referee = GraspReferee(ctx, problem)
+    worker = threading.Thread(target=referee.run, name="grasp-referee", daemon=True)
+    worker.start()
+    ctx.stop.wait()
+    worker.join(timeout=5.0)
+
+
+def main(settings: Settings) -> int:
+    return run_service("grasp", settings, _body)
