@@ -77,9 +77,17 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 
 
 def session_config(
-    *, mode: Mode = "client", connect: str | Sequence[str] = (), listen: str | Sequence[str] = ()
+    *,
+    mode: Mode = "client",
+    connect: str | Sequence[str] = (),
+    listen: str | Sequence[str] = (),
+    config_file: str | None = None,
 ) -> zenoh.Config:
-    """The one Zenoh configuration of NeedleGuide: explicit endpoints, multicast scouting off."""
+    """The one Zenoh configuration of NeedleGuide: explicit endpoints, multicast scouting off.
+
+    ``config_file`` (JSON5, e.g. ``docker/zenoh/client.json5``: TLS, credentials) is the base; the
+    endpoints, mode and scouting given here are then set on top of it.
+    """
     connect_list, listen_list = check_endpoints("connect", connect), check_endpoints("listen", listen)
     if mode not in ("client", "peer", "router"):
         raise SessionError(f"mode {mode!r} is not one of client, peer, router")
@@ -87,7 +95,13 @@ def session_config(
         raise SessionError("a client session needs at least one connect endpoint (e.g. tcp/127.0.0.1:7447)")
     if mode == "router" and not listen_list:
         raise SessionError("a router needs at least one listen endpoint (e.g. tcp/127.0.0.1:7447)")
-    config = zenoh.Config()
+    if config_file is None:
+        config = zenoh.Config()
+    else:
+        try:
+            config = zenoh.Config.from_file(config_file)
+        except (zenoh.ZError, OSError, ValueError) as exc:
+            raise SessionError(f"zenoh config file {config_file!r} is not usable: {exc}") from exc
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("connect/endpoints", json.dumps(connect_list))
     config.insert_json5("listen/endpoints", json.dumps(listen_list))
@@ -100,19 +114,25 @@ def session_config(
 
 
 def open_session(
-    *, connect: str | Sequence[str] = (), listen: str | Sequence[str] = (), mode: Mode = "client"
+    *,
+    connect: str | Sequence[str] = (),
+    listen: str | Sequence[str] = (),
+    mode: Mode = "client",
+    config_file: str | None = None,
 ) -> zenoh.Session:
     """Open a Zenoh session (use it as a context manager, or ``close()`` it). Raises :class:`SessionError`."""
-    config = session_config(mode=mode, connect=connect, listen=listen)
+    config = session_config(mode=mode, connect=connect, listen=listen, config_file=config_file)
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
         raise SessionError(f"cannot open a {mode} session (connect={connect!r}, listen={listen!r}): {exc}") from exc
 
 
-def start_router(listen: str | Sequence[str] = DEFAULT_ROUTER_ENDPOINT) -> zenoh.Session:
+def start_router(
+    listen: str | Sequence[str] = DEFAULT_ROUTER_ENDPOINT, *, config_file: str | None = None
+) -> zenoh.Session:
     """An embedded Zenoh router inside this process (the launcher's); other services connect to ``listen``."""
-    return open_session(mode="router", listen=listen)
+    return open_session(mode="router", listen=listen, config_file=config_file)
 
 
 # -------------------------------------------------------------------------------------------- publishers

@@ -56,13 +56,14 @@ class ServiceContext:
         self.closers.append(closer)
 
 
-def _open_with_retry(connect: str, log: logging.Logger) -> Any:
+def _open_with_retry(settings: Settings, log: logging.Logger) -> Any:
     from app.bus.session import open_session
 
+    connect = settings.connect
     deadline = time.monotonic() + CONNECT_TIMEOUT_S
     while True:
         try:
-            return open_session(connect=connect)
+            return open_session(connect=connect, config_file=settings.zenoh_config)
         except SessionError as exc:
             if time.monotonic() > deadline:
                 raise
@@ -89,7 +90,7 @@ def run_service(name: ServiceName, settings: Settings, body: Callable[[ServiceCo
 
     log = configure_logging(name)
     try:
-        session = _open_with_retry(settings.connect, log)
+        session = _open_with_retry(settings, log)
     except SessionError as exc:
         log.error("%s", exc)
         return 3

@@ -36,6 +36,9 @@ class Settings(BaseSettings):
     teleoperation_scale: float = Field(default=0.2, gt=0.0, le=1.0)
     guidance_mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
     stale_periods: int = Field(default=3, ge=1, le=100)
+    zenoh_config: str | None = Field(
+        default=None, description="JSON5 base config (TLS, credentials), e.g. docker/zenoh/client.json5"
+    )
 
     @field_validator("connect")
     @classmethod

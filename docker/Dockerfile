@@ -1,0 +1,13 @@
+# NeedleGuide services image: one image, one service per container (the command picks which).
+FROM python:3.11-slim
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 NUMBA_CACHE_DIR=/tmp/numba-cache
+WORKDIR /opt/needleguide
+COPY pyproject.toml README.md ./
+COPY app ./app
+COPY robots ./robots
+RUN pip install --no-cache-dir -e . \
+    && useradd --system --uid 10001 needleguide \
+    && python -c "from app.grasp import GraspProblem; GraspProblem.from_name('paper-exp1').cost.evaluate([0.0, 0.0], grad=True)"
+USER needleguide
+ENTRYPOINT ["needleguide"]
+CMD ["--help"]
