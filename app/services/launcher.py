@@ -41,7 +41,7 @@ def _environment(settings: Settings) -> dict[str, str]:
     """The launcher's settings, handed to the children as ``NEEDLEGUIDE_*`` variables."""
     env = dict(os.environ)
     for name, value in settings.model_dump().items():
-        if name != "connect":
+        if name != "connect" and value is not None:
             env[f"NEEDLEGUIDE_{name.upper()}"] = str(value)
     return env
 
