@@ -6,6 +6,7 @@ service reads only the fields it needs. Values are validated on load (pydantic-s
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Literal
 
 from pydantic import Field, field_validator
@@ -36,6 +37,9 @@ class Settings(BaseSettings):
     teleoperation_scale: float = Field(default=0.2, gt=0.0, le=1.0)
     guidance_mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
     stale_periods: int = Field(default=3, ge=1, le=100)
+    recording_path: Path | None = Field(
+        default=None, description="MCAP file the recorder writes; default recordings/needleguide-<time>.mcap"
+    )
     zenoh_config: str | None = Field(
         default=None, description="JSON5 base config (TLS, credentials), e.g. docker/zenoh/client.json5"
     )

@@ -1,0 +1,540 @@
+"""The guidance service: the 1 kHz loop that pulls the surgeon's hand to the optimal grasp (eqs. 18, 20-22).
+
+Start with ``python -m app.services.guidance [--connect tcp/127.0.0.1:7447] [--mode servo_jf|body/servo_cf]``
+(or ``needleguide service guidance``). The only publisher of commands to the master (``MTMR/servo_jf`` or
+``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``).
+
+Each period (``settings.guidance_rate_hz``, paced by :func:`app.services.runtime.pace`, in its own thread)
+the loop samples the newest inputs the subscribers stored — it never waits on a message or on the optimiser:
+``MTMR/measured_js`` (and ``MTMR/body/measured_cf`` as the hand wrench w_h if fresh), ``PSM1/measured_cp``,
+both arms' ``operating_state`` and the newest ``needleguide/optimiser/optimum``. The target is eq. (18):
+the optimum's ``T_psmbase_tip`` mapped to the MTM with the teleoperation scale and the coupling latched at
+engagement, R_c = R_mtm R_psm^T (R_align = I) and p_c = p_mtm - R_c p_psm / scale, so the hand's pose then
+maps to the PSM's pose then, as the teleoperation's latch does. :class:`app.control.GuidanceController`
+computes the capped, rate-limited cue.
+
+States, each period:
+
+- waiting: MTM or PSM state never arrived (nothing is sent);
+- faulted: MTM or PSM state older than ``stale_periods`` periods of its expected rate after it had been
+  fresh: the cue drops to zero at once, ``MTMR/hold`` goes out once, nothing more is sent, and only a
+  ``guidance_enable`` with ``enabled: true`` received while the data is fresh again clears it (``MTMR/free``
+  then goes out and the coupling is latched anew); fresh data alone does not;
+- not ready: an arm is not ENABLED and homed (nothing is sent, the cue is zero);
+- off (``guidance_enable`` false) or no feasible target: zero cue; in ``servo_jf`` mode the efforts still
+  compensate the arm (a free master), in ``body/servo_cf`` a zero wrench is sent;
+- engaged: the cue.
+
+The state goes out every period on ``needleguide/guidance/state`` with the loop's timing (``stats``:
+latency from the MTM sample's arrival to the command's publication, deadline misses, rejected inputs).
+``enabled`` is true while the cue is live or could be (engaged); ``fault`` says why not otherwise.
+Gains commands are checked by :func:`app.control.validate_gains`; a refused one is logged and counted
+(``gains_refused`` in the config) and the gains in use stay.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import queue
+import sys
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, WRENCH_STAMPED
+from app.bus.cdr_stream import joint_state_stream, wrench_stream
+from app.bus.messages import EmptyMsg, JointStateMsg, OperatingStateMsg, PoseMsg, Stamp, WrenchMsg
+from app.bus.schemas import (
+    CommandCodec,
+    ConfigValue,
+    Gains,
+    GuidanceEnable,
+    GuidanceState,
+    JsonCodec,
+    LoopStats,
+    Optimum,
+    Payload,
+    Reset,
+)
+from app.bus.watchdog import FreshnessWatchdog, StreamSpec
+from app.control import (
+    CartesianImpedance,
+    EnergyTank,
+    GuidanceController,
+    GuidanceMode,
+    ImpedanceGains,
+    MasterSlaveMapping,
+    validate_gains,
+)
+from app.control.step_response import NOMINAL_Q_MTM_DEG
+from app.control.teleoperation import rotation_angle
+from app.errors import NeedleGuideError
+from app.kinematics.se3 import Array, make_transform, matrix_from_quaternion_xyzw
+from app.models import build_mtm_model, load_mtm
+from app.services.runtime import ServiceContext, pace, run_service
+from app.services.settings import Settings
+from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
+
+__all__ = ["GuidanceLoop", "Target", "main"]
+
+DVRK_ROS_RATE_HZ = 100.0  # the real dVRK publishes its ROS topics at 100 Hz by default (DVRK-FACTS.md)
+MTM_JOINTS = 7
+LOOP_JOIN_TIMEOUT_S = 2.0
+
+
+@dataclass(frozen=True)
+class Target:
+    """The guidance target from the newest optimum: the PSM tool pose of z*, or why there is none."""
+
+    T_psmbase_tip: Array | None
+    reason: str | None
+    z_star: tuple[float, float] | None = None
+
+
+NO_OPTIMUM = Target(None, "no optimum received yet")
+
+
+def target_from_optimum(optimum: Optimum) -> Target:
+    if not optimum.feasible:
+        return Target(None, f"no feasible grasp: {optimum.reason}")
+    pose = optimum.T_psmbase_tip
+    if pose is None:
+        return Target(None, "the optimum carries no T_psmbase_tip")
+    q = np.asarray(pose.quaternion_xyzw, dtype=float)
+    T = make_transform(matrix_from_quaternion_xyzw(q / np.linalg.norm(q)), pose.position_m)
+    return Target(T, None, optimum.z_star)
+
+
+def couple_at(T_mtmbase_mtmtip: Array, T_psmbase_psmtip: Array, scale: float) -> MasterSlaveMapping:
+    """Eq. (18) latched so the MTM pose now maps to the PSM pose now (R_align = I, R_c = R_mtm R_psm^T)."""
+    R_c = T_mtmbase_mtmtip[:3, :3] @ T_psmbase_psmtip[:3, :3].T
+    p_c = T_mtmbase_mtmtip[:3, 3] - R_c @ T_psmbase_psmtip[:3, 3] / scale
+    return MasterSlaveMapping(R_c, p_c, np.eye(3), scale)
+
+
+def cartesian_mass(law: CartesianImpedance, q_mtm: Array) -> Array:
+    """Diagonal of the arm's own Cartesian inertia (J M^-1 J^T)^-1 at q: what ``body/servo_cf`` acts on."""
+    import pinocchio as pin
+
+    M = pin.crba(law.model, law.data, q_mtm)
+    M = np.triu(M) + np.triu(M, 1).T
+    J = law.kinematics.jacobian(q_mtm)
+    inv = J @ np.linalg.solve(M, J.T)
+    return np.asarray(np.diag(np.linalg.inv(inv + 1e-9 * np.eye(6))), dtype=float)
+
+
+@dataclass
+class _Output:
+    """What one period commanded."""
+
+    wrench_world: Array
+    status: str
+    efforts: Array | None = None  # servo_jf
+    wrench_body: Array | None = None  # body/servo_cf
+    energy_J: float | None = None
+    distance_m: float | None = None
+    orientation_error_rad: float | None = None
+
+
+class GuidanceLoop:
+    """State machine and per-period work of the guidance (module docstring)."""
+
+    def __init__(self, ctx: ServiceContext) -> None:
+        from app.bus.session import EVENT, SERVO, STATE, Latest, declare_publisher
+
+        self.ctx = ctx
+        s = ctx.settings
+        self.period_s = 1.0 / s.guidance_rate_hz
+        self.mode = GuidanceMode(s.guidance_mode)
+        self.scale = s.teleoperation_scale
+        desc = load_mtm()
+        self.joint_names = tuple(j.name for j in desc.joints)
+        self.q_nominal = np.radians(np.array(NOMINAL_Q_MTM_DEG))
+        self.limits = EPISODE_SAFETY
+        self.law = CartesianImpedance(build_mtm_model(desc), gains=EPISODE_GAINS, q_rest_mtm=self.q_nominal)
+        self.controller = GuidanceController(self.law, mode=self.mode, limits=self.limits, dt_s=self.period_s)
+        robot, app = ctx.keys.robot, ctx.keys.app
+        state_rate = s.state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
+        self.watchdog = FreshnessWatchdog(
+            [
+                StreamSpec(robot.mtm_measured_js, state_rate, s.stale_periods),
+                StreamSpec(robot.psm_measured_cp, state_rate, s.stale_periods),
+            ]
+        )
+        self.hand_max_age_s = s.stale_periods / state_rate
+        self.mtm_js: Latest[JointStateMsg] = Latest(self.watchdog.monitor(robot.mtm_measured_js))
+        self.psm_cp: Latest[PoseMsg] = Latest(self.watchdog.monitor(robot.psm_measured_cp))
+        self.mtm_cf: Latest[WrenchMsg] = Latest()
+        self.mtm_ready: Latest[OperatingStateMsg] = Latest()
+        self.psm_ready: Latest[OperatingStateMsg] = Latest()
+        self.target = NO_OPTIMUM
+        self.commands: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+
+        # Fixed-layout encoders: rosbags' general serialiser costs ~0.1 ms a message, a tenth of the period.
+        if self.mode is GuidanceMode.JOINT_EFFORTS:
+            self.servo_pub: Any = declare_publisher(ctx.session, robot.mtm_servo_jf, JOINT_STATE, qos=SERVO)
+            self.servo_stream = joint_state_stream(self.joint_names, position=False, velocity=False, effort=True)
+        else:
+            self.servo_pub = declare_publisher(ctx.session, robot.mtm_body_servo_cf, WRENCH_STAMPED, qos=SERVO)
+            self.servo_stream = wrench_stream()
+        self.hold_pub = declare_publisher(ctx.session, robot.mtm_hold, EMPTY, qos=EVENT)
+        self.free_pub = declare_publisher(ctx.session, robot.mtm_free, EMPTY, qos=EVENT)
+        self.state_pub = declare_publisher(ctx.session, app.guidance_state, JsonCodec(GuidanceState), qos=STATE)
+        for pub in (self.servo_pub, self.hold_pub, self.free_pub, self.state_pub):
+            ctx.on_close(pub.close)
+
+        self.armed = True  # the operator wants guidance (guidance_enable); on at start
+        self.ever_fresh = False  # MTM and PSM state have been fresh since start
+        self.latched_fault: str | None = None
+        self.mapping: MasterSlaveMapping | None = None
+        self.seq = 0
+        self.loops = 0
+        self.deadline_misses = 0
+        self.gains_refused = 0
+        self.last_gains_refusal = ""
+        self.enables_refused = 0
+        self.tank_on = False
+
+    # ------------------------------------------------------------------ subscriptions (zenoh threads)
+    def subscribe(self) -> None:
+        from app.bus.session import declare_config, declare_subscriber
+
+        ctx, robot, app = self.ctx, self.ctx.keys.robot, self.ctx.keys.app
+        subs: list[Any] = [
+            declare_subscriber(ctx.session, robot.mtm_measured_js, JOINT_STATE, self._on_mtm_js, counters=ctx.counters),
+            declare_subscriber(
+                ctx.session, robot.psm_measured_cp, POSE_STAMPED, self.psm_cp.update, counters=ctx.counters
+            ),
+            declare_subscriber(
+                ctx.session, robot.mtm_body_measured_cf, WRENCH_STAMPED, self.mtm_cf.update, counters=ctx.counters
+            ),
+            declare_subscriber(
+                ctx.session, robot.mtm_operating_state, OPERATING_STATE, self.mtm_ready.update, counters=ctx.counters
+            ),
+            declare_subscriber(
+                ctx.session, robot.psm_operating_state, OPERATING_STATE, self.psm_ready.update, counters=ctx.counters
+            ),
+            declare_subscriber(
+                ctx.session,
+                app.optimiser_optimum,
+                JsonCodec(Optimum),
+                lambda r: setattr(self, "target", target_from_optimum(r.message)),
+                counters=ctx.counters,
+            ),
+            declare_subscriber(
+                ctx.session,
+                app.commands_all,
+                CommandCodec(app),
+                lambda r: self._on_command(r.message),
+                counters=ctx.counters,
+            ),
+        ]
+        config = declare_config(
+            ctx.session,
+            app,
+            "guidance",
+            get_values=self.config_values,
+            set_values=self._set_config,
+            counters=ctx.counters,
+        )
+        for sub in subs:
+            ctx.on_close(sub.close)
+        ctx.on_close(config.close)
+
+    def _on_mtm_js(self, received: Any) -> None:
+        m: JointStateMsg = received.message
+        if m.position.size != MTM_JOINTS or m.velocity.size not in (0, MTM_JOINTS):
+            self.ctx.counters.reject(
+                received.key,
+                f"MTM state needs {MTM_JOINTS} positions and 0 or {MTM_JOINTS} velocities, "
+                f"got {m.position.size} and {m.velocity.size}",
+            )
+            return
+        self.mtm_js.update(received)
+
+    def _on_command(self, message: Payload) -> None:
+        if isinstance(message, Gains):
+            self._on_gains(message)
+        elif isinstance(message, GuidanceEnable | Reset):
+            self.commands.put((type(message).__name__, message))
+
+    def _on_gains(self, message: Gains) -> None:
+        key = self.ctx.keys.app.command("gains")
+        try:
+            gains = ImpedanceGains(
+                mass=np.array(message.mass), stiffness=np.array(message.stiffness), damping=np.array(message.damping)
+            )
+            apparent = None
+            if self.mode is GuidanceMode.CARTESIAN_WRENCH:
+                latest = self.mtm_js.get()
+                apparent = cartesian_mass(self.law, self.q_nominal if latest is None else latest.message.position)
+            validate_gains(gains, self.limits, dt_s=self.period_s, apparent_mass=apparent)
+        except NeedleGuideError as exc:
+            self.gains_refused += 1
+            self.last_gains_refusal = str(exc)[:500]
+            self.ctx.counters.reject(key, f"gains refused, the current gains stay: {exc}")
+            return
+        self.commands.put(("gains", gains))
+
+    def config_values(self) -> dict[str, ConfigValue]:
+        g = self.law.gains
+        return {
+            "mode": self.mode.value,
+            "rate_hz": 1.0 / self.period_s,
+            "teleoperation_scale": self.scale,
+            "stale_periods": self.ctx.settings.stale_periods,
+            "mass": [float(v) for v in g.mass],
+            "stiffness": [float(v) for v in g.stiffness],
+            "damping": [float(v) for v in g.damping],
+            "force_cap_N": self.limits.force_cap_N,
+            "torque_cap_Nm": self.limits.torque_cap_Nm,
+            "gains_refused": self.gains_refused,
+            "last_gains_refusal": self.last_gains_refusal,
+            "enables_refused": self.enables_refused,
+            "passivity_tank": self.tank_on,
+            "loops": self.loops,
+            "deadline_misses": self.deadline_misses,
+        }
+
+    def _set_config(self, values: Mapping[str, ConfigValue]) -> dict[str, ConfigValue]:
+        if set(values) != {"passivity_tank"} or not isinstance(values["passivity_tank"], bool):
+            raise ValueError("only passivity_tank (bool) can be set here; gains go through needleguide/command/gains")
+        self.commands.put(("tank", values["passivity_tank"]))
+        return {**self.config_values(), "passivity_tank": values["passivity_tank"]}
+
+    # ------------------------------------------------------------------ commands (loop thread)
+    def _apply_commands(self, now_s: float) -> None:
+        while True:
+            try:
+                kind, item = self.commands.get_nowait()
+            except queue.Empty:
+                return
+            if kind == "gains":
+                self.law.gains = item
+                self.ctx.log.info(
+                    "gains now mass %s, stiffness %s, damping %s", item.mass, item.stiffness, item.damping
+                )
+            elif kind == "tank":
+                self.tank_on = bool(item)
+                self.controller.tank = EnergyTank() if self.tank_on else None
+            elif isinstance(item, GuidanceEnable):
+                self._on_enable(item.enabled, now_s)
+            elif isinstance(item, Reset):
+                self.mapping = None  # re-latched at the next period
+                self.controller.safety.reset()
+
+    def _on_enable(self, enabled: bool, now_s: float) -> None:
+        if not enabled:
+            self.armed, self.mapping = False, None
+            return
+        if self.latched_fault is not None:
+            stale = self.watchdog.stale(now_s)
+            if stale:
+                self.enables_refused += 1
+                self.ctx.log.warning("re-enable refused: %s still stale; the fault stays", ", ".join(stale))
+                return
+            self.ctx.log.info("re-enabled after: %s", self.latched_fault)
+            self.latched_fault = None
+            self.free_pub.put(EmptyMsg())
+        self.armed, self.mapping = True, None
+        self.controller.safety.reset()
+
+    # ------------------------------------------------------------------ one period
+    def _trip(self, stale: tuple[str, ...], now_s: float) -> None:
+        ages = ", ".join(f"{n} {1e3 * self.watchdog.monitor(n).age_s(now_s):.1f} ms" for n in stale)
+        last = [self.ctx.counters.get(n).last_reason for n in stale]
+        why = "; last rejection: " + str(last[0]) if last and last[0] else ""
+        self.latched_fault = f"watchdog: stale {ages} (limit {self.ctx.settings.stale_periods} periods){why}"
+        self.mapping = None
+        self.controller.safety.reset()
+        self.hold_pub.put(EmptyMsg())
+        self.ctx.log.error("%s; MTM told to hold, guidance_enable resumes", self.latched_fault)
+
+    def _not_ready(self) -> str | None:
+        for name, latest in (("MTM", self.mtm_ready), ("PSM", self.psm_ready)):
+            got = latest.get()
+            if got is None:
+                return f"no {name} operating_state yet"
+            if not got.message.ready:
+                return f"{name} not ready ({got.message.state}, homed={got.message.is_homed})"
+        return None
+
+    def _compensation_only(self, q: Array, qd: Array, w_h: Array | None) -> _Output:
+        """Zero cue; in effort mode the law still renders the master free (gravity and friction compensated)."""
+        self.controller.safety.reset()
+        if self.mode is GuidanceMode.CARTESIAN_WRENCH:
+            return _Output(np.zeros(6), "ok", wrench_body=np.zeros(6))
+        T_tip = self.law.kinematics.tip_pose(q)
+        step = self.law.joint_efforts(q, qd, T_tip, wrench_guidance_world=np.zeros(6), wrench_hand_world=w_h)
+        return _Output(np.zeros(6), "ok", efforts=step.efforts_mtm_Nm)
+
+    def _hand_wrench(self, now_s: float) -> Array | None:
+        got = self.mtm_cf.get()
+        if got is None or now_s - got.arrival_s > self.hand_max_age_s:
+            return None
+        return got.message.as_vector()
+
+    def _hand_world(self, w_body: Array | None, T_tip: Array) -> Array | None:
+        if w_body is None:
+            return None
+        R = T_tip[:3, :3]
+        return np.concatenate((R @ w_body[:3], R @ w_body[3:]))
+
+    def _engaged(self, target: Target, q: Array, qd: Array, arrival_s: float, now_s: float) -> _Output:
+        T_tip = self.law.kinematics.tip_pose(q)
+        w_h = self._hand_world(self._hand_wrench(now_s), T_tip)
+        if target.T_psmbase_tip is None or self.mapping is None:
+            return self._compensation_only(q, qd, w_h)
+        T_goal = self.mapping.mtm_from_psm(target.T_psmbase_tip)
+        cmd = self.controller.update(
+            q_mtm=q, qd_mtm=qd, state_stamp_s=arrival_s, T_base_target=T_goal,
+            target_stamp_s=now_s, now_s=now_s, wrench_hand_world=w_h,
+        )  # fmt: skip
+        return _Output(
+            cmd.wrench_tip_world,
+            cmd.status.value,
+            efforts=cmd.efforts_mtm_Nm,
+            wrench_body=cmd.wrench_tip_body,
+            energy_J=cmd.tank_energy_J,
+            distance_m=float(np.linalg.norm(T_tip[:3, 3] - T_goal[:3, 3])),
+            orientation_error_rad=rotation_angle(T_tip[:3, :3] @ T_goal[:3, :3].T),
+        )
+
+    def step(self, now_s: float) -> tuple[_Output | None, str | None, float | None]:
+        """Decide and compute one period: (output or None if nothing may be sent, fault, MTM arrival)."""
+        self._apply_commands(now_s)
+        if self.latched_fault is not None:
+            return None, self.latched_fault, None
+        stale = self.watchdog.stale(now_s)
+        if stale:
+            if self.ever_fresh:
+                self._trip(stale, now_s)
+                return None, self.latched_fault, None
+            return None, "waiting for " + ", ".join(stale), None
+        self.ever_fresh = True
+        mtm, psm = self.mtm_js.get(), self.psm_cp.get()
+        if mtm is None or psm is None:  # cannot be fresh without a sample; kept for the type checker
+            return None, "waiting for MTM and PSM state", None
+        not_ready = self._not_ready()
+        if not_ready is not None:
+            self.mapping = None
+            return None, not_ready, None
+        q = mtm.message.position
+        qd = mtm.message.velocity if mtm.message.velocity.size else np.zeros(MTM_JOINTS)
+        if not self.armed:
+            out = self._compensation_only(q, qd, None)
+            return out, "guidance off (send guidance_enable to switch it on)", mtm.arrival_s
+        if self.mapping is None:
+            self.mapping = couple_at(self.law.kinematics.tip_pose(q), psm.message.to_transform(), self.scale)
+        target = self.target  # read once: the optimum callback may replace it at any time
+        out = self._engaged(target, q, qd, mtm.arrival_s, now_s)
+        fault = None if target.T_psmbase_tip is not None and self.mapping is not None else f"no target: {target.reason}"
+        return out, fault, mtm.arrival_s
+
+    def _send(self, out: _Output) -> None:
+        if self.mode is GuidanceMode.JOINT_EFFORTS:
+            if out.efforts is None:
+                return
+            values = out.efforts
+        else:
+            values = np.zeros(6) if out.wrench_body is None else out.wrench_body
+        self.servo_pub.put_bytes(self.servo_stream.encode(Stamp.now(), values))
+
+    def _publish_state(self, out: _Output | None, fault: str | None, stats: LoopStats) -> None:
+        wrench = np.zeros(6) if out is None else out.wrench_world
+        status = "stale_input" if out is None and self.latched_fault else (out.status if out else "ok")
+        self.state_pub.put(
+            GuidanceState(
+                stamp=time.time(),
+                seq=self.seq,
+                enabled=out is not None and fault is None,
+                fault=None if fault is None else fault[:500],
+                wrench=tuple(float(v) for v in wrench),  # type: ignore[arg-type]
+                distance_m=None if out is None else out.distance_m,
+                orientation_error_rad=None if out is None else out.orientation_error_rad,
+                energy_J=None if out is None or out.energy_J is None else max(0.0, out.energy_J),
+                status=status,  # type: ignore[arg-type]
+                force_cap_N=self.limits.force_cap_N,
+                torque_cap_Nm=self.limits.torque_cap_Nm,
+                mode=self.mode.value,
+                stats=stats,
+            )
+        )
+        self.seq += 1
+
+    def period(self, now_s: float) -> None:
+        """Everything of one period: decide, command the master, publish the state."""
+        latency = None
+        try:
+            out, fault, arrival_s = self.step(now_s)
+            if out is not None:
+                self._send(out)
+                if arrival_s is not None:
+                    latency = max(0.0, time.monotonic() - arrival_s)
+        except NeedleGuideError as exc:  # bad numbers in an accepted message: zero cue, keep running
+            self.ctx.counters.reject(self.ctx.keys.robot.mtm_measured_js, f"guidance could not use the input: {exc}")
+            self.controller.safety.reset()
+            out, fault = None, f"input refused: {exc}"
+        stats = LoopStats(
+            latency_s=latency,
+            compute_s=max(0.0, time.monotonic() - now_s),
+            loops=self.loops,
+            deadline_misses=self.deadline_misses,
+            rejected=self.ctx.counters.total_rejected(),
+        )
+        self._publish_state(out, fault, stats)
+
+    def run(self) -> None:
+        """The paced loop; returns when ``ctx.stop`` is set."""
+        next_deadline = time.monotonic() + self.period_s
+        while not self.ctx.stop.is_set():
+            self.period(time.monotonic())
+            self.loops += 1
+            if time.monotonic() > next_deadline:
+                self.deadline_misses += 1
+            next_deadline = pace(self.period_s, next_deadline)
+
+
+def _body(ctx: ServiceContext) -> None:
+    loop = GuidanceLoop(ctx)
+    loop.subscribe()
+    gc.freeze()  # what start-up built is permanent: later collections skip it and pause the loop less
+    failure: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            loop.run()
+        except BaseException as exc:  # the process must exit non-zero so the launcher restarts it
+            failure.append(exc)
+            ctx.stop.set()
+
+    thread = threading.Thread(target=run, name="guidance-loop", daemon=True)
+    thread.start()
+    while not ctx.stop.wait(0.2):  # a timed wait keeps the main thread responsive to signals
+        pass
+    thread.join(LOOP_JOIN_TIMEOUT_S)
+    ctx.log.info("loop ran %d periods, %d deadline misses", loop.loops, loop.deadline_misses)
+    if failure:
+        raise failure[0]
+
+
+def main(settings: Settings) -> int:
+    """Run the guidance service until SIGINT/SIGTERM; returns the process exit code."""
+    return run_service("guidance", settings, _body)
+
+
+def _parse(argv: list[str]) -> Settings:
+    parser = argparse.ArgumentParser(prog="python -m app.services.guidance", description=__doc__.splitlines()[0])
+    parser.add_argument("--connect", help="Zenoh endpoint of the router (default: NEEDLEGUIDE_CONNECT or tcp/7447)")
+    parser.add_argument("--mode", dest="guidance_mode", choices=[m.value for m in GuidanceMode])
+    args = parser.parse_args(argv)
+    return Settings(**{k: v for k, v in vars(args).items() if v is not None})
+
+
+if __name__ == "__main__":
+    sys.exit(main(_parse(sys.argv[1:])))

@@ -1,0 +1,447 @@
+"""The guidance service as a real OS process on a real Zenoh bus, with the test playing the dVRK and the optimiser.
+
+The robot side is a 1 kHz thread here: MTMR/measured_js, PSM1/measured_cp and PSM1/measured_js at 1 kHz,
+both operating states at 10 Hz. Every wait is on a received message (or a config reply), never a fixed sleep.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+
+from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, typestore
+from app.bus.counters import MessageCounters
+from app.bus.keys import AppKeys, RobotKeys
+from app.bus.messages import EmptyMsg, JointStateMsg, OperatingStateMsg, PoseMsg, Stamp
+from app.bus.schemas import (
+    Branch,
+    CommandCodec,
+    Gains,
+    GuidanceEnable,
+    GuidanceState,
+    JsonCodec,
+    Optimum,
+    Payload,
+    Pose,
+)
+from app.bus.session import (
+    EVENT,
+    STATE,
+    declare_publisher,
+    declare_subscriber,
+    get_config,
+    open_session,
+    wait_for_queryable,
+)
+from app.control import CartesianImpedance
+from app.control.step_response import NOMINAL_Q_MTM_DEG
+from app.kinematics.se3 import make_transform
+from app.models import build_mtm_model, load_mtm
+from app.services.guidance import couple_at
+from app.services.runtime import pace
+from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
+from tests.services.test_optimiser_service import (
+    EVENT_TIMEOUT_S,
+    START_TIMEOUT_S,
+    Inbox,
+    ServiceProcess,
+    router_on_free_port,
+)
+
+ROBOT = RobotKeys()
+APP = AppKeys()
+PERIOD_S = 1e-3
+CAP_N = EPISODE_SAFETY.force_cap_N
+Q_MTM = np.radians(np.array(NOMINAL_Q_MTM_DEG))
+T_PSM = make_transform(np.eye(3), [0.01, -0.02, -0.12])  # PSM tool tip in the PSM base [m]
+TARGET_OFFSET_PSM_M = np.array([0.01, 0.0, 0.0])  # z* 10 mm away: 50 mm at the MTM (scale 0.2), 5 N raw, capped
+WATCHDOG_SLACK_S = 0.1  # scheduling slack allowed on a loaded 2-core machine beyond the 3 periods
+
+
+def _joint_state_payload(position: np.ndarray, names: tuple[str, ...]) -> bytes:
+    return JOINT_STATE.encode(
+        JointStateMsg(stamp=Stamp.now(), name=names, position=position, velocity=np.zeros_like(position))
+    )
+
+
+def _nan_joint_state_payload(names: tuple[str, ...]) -> bytes:
+    """What our own JointStateMsg refuses to build: a ROS message with NaN positions, serialised by rosbags."""
+    store = typestore()
+    msg_type, header_type, time_type = (
+        store.types["sensor_msgs/msg/JointState"],
+        store.types["std_msgs/msg/Header"],
+        store.types["builtin_interfaces/msg/Time"],
+    )
+    header = header_type(stamp=time_type(sec=1, nanosec=0), frame_id="")
+    message = msg_type(
+        header=header, name=list(names), position=np.full(7, np.nan), velocity=np.zeros(7), effort=np.zeros(0)
+    )
+    return bytes(store.serialize_cdr(message, "sensor_msgs/msg/JointState"))
+
+
+class RobotPlayer:
+    """The dVRK side at 1 kHz in a thread; the MTM stream can stop or turn to NaN (``mode``)."""
+
+    def __init__(self, session: zenoh.Session, names: tuple[str, ...]) -> None:
+        self.payloads = {"good": _joint_state_payload(Q_MTM, names), "nan": _nan_joint_state_payload(names)}
+        self.mode = "good"  # good | nan | stop
+        self.psm_cp = POSE_STAMPED.encode(PoseMsg.from_transform(T_PSM, stamp=Stamp.now()))
+        self.psm_js = _joint_state_payload(np.zeros(6), tuple(f"j{i}" for i in range(6)))
+        self.ready = OPERATING_STATE.encode(OperatingStateMsg(state="ENABLED", is_homed=True))
+        self.pubs: dict[str, Any] = {
+            "mtm": declare_publisher(session, ROBOT.mtm_measured_js, JOINT_STATE, qos=STATE),
+            "psm_cp": declare_publisher(session, ROBOT.psm_measured_cp, POSE_STAMPED, qos=STATE),
+            "psm_js": declare_publisher(session, ROBOT.psm_measured_js, JOINT_STATE, qos=STATE),
+            "mtm_os": declare_publisher(session, ROBOT.mtm_operating_state, OPERATING_STATE, qos=EVENT),
+            "psm_os": declare_publisher(session, ROBOT.psm_operating_state, OPERATING_STATE, qos=EVENT),
+        }
+        self.last_mtm_put_s = 0.0
+        self.gaps = 0  # MTM gaps longer than the watchdog's 3 periods (scheduling on a loaded machine)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="robot-player", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_deadline = time.monotonic()
+        k = 0
+        while not self._stop.is_set():
+            mode = self.mode
+            if mode != "stop":
+                self.pubs["mtm"].put_bytes(self.payloads[mode])
+                now = time.monotonic()
+                self.gaps += now - self.last_mtm_put_s > 3 * PERIOD_S
+                self.last_mtm_put_s = now
+            self.pubs["psm_cp"].put_bytes(self.psm_cp)
+            self.pubs["psm_js"].put_bytes(self.psm_js)
+            if k % 100 == 0:
+                self.pubs["mtm_os"].put_bytes(self.ready)
+                self.pubs["psm_os"].put_bytes(self.ready)
+            k += 1
+            next_deadline = pace(PERIOD_S, next_deadline)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        for pub in self.pubs.values():
+            pub.close()
+
+
+class PlayerProcess:
+    """The :class:`RobotPlayer` in its own OS process, so the test's subscribers do not share its GIL.
+
+    Controlled through stdin (``good``, ``nan``, ``stop``); each command is acknowledged on stdout with
+    the monotonic time (system-wide on Linux) of the last MTM sample sent before it took effect.
+    """
+
+    def __init__(self, endpoint: str) -> None:
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "tests.services.test_guidance_service", endpoint],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
+            cwd=Path(__file__).resolve().parents[2],
+        )  # fmt: skip
+        assert self.process.stdout is not None
+        if self.process.stdout.readline().strip() != "ready":
+            raise AssertionError("the robot player did not start")
+
+    def set(self, mode: str) -> float:
+        """Switch the MTM stream; returns the time of the last sample sent in the previous mode."""
+        assert self.process.stdin is not None and self.process.stdout is not None
+        self.process.stdin.write(mode + "\n")
+        self.process.stdin.flush()
+        return float(self.process.stdout.readline().split()[1])
+
+    def close(self) -> int:
+        gaps = self.set("quit")
+        self.process.wait(10.0)
+        return int(gaps)
+
+
+def _player_main(endpoint: str) -> None:
+    names = tuple(j.name for j in load_mtm().joints)
+    with open_session(connect=endpoint) as session:
+        player = RobotPlayer(session, names)
+        print("ready", flush=True)
+        for line in sys.stdin:
+            command = line.strip()
+            if command == "quit":
+                player.close()
+                print("gaps", player.gaps, flush=True)
+                return
+            previous = player.mode
+            player.mode = command
+            time.sleep(3 * PERIOD_S)  # the period that read the old mode has finished by now
+            print(previous, player.last_mtm_put_s, flush=True)
+
+
+@dataclass
+class Rig:
+    client: zenoh.Session
+    player: PlayerProcess
+    service: ServiceProcess
+    states: Inbox[GuidanceState]
+    efforts: Inbox[JointStateMsg]
+    holds: Inbox[EmptyMsg]
+    frees: Inbox[EmptyMsg]
+    optimum_pub: object
+    command_pub: object
+    law: CartesianImpedance
+
+    def publish_target(self, offset_m: np.ndarray | None) -> None:
+        if offset_m is None:
+            message = Optimum(stamp=time.time(), feasible=False, reason="test: no grasp")
+        else:
+            T = T_PSM.copy()
+            T[:3, 3] += offset_m
+            message = Optimum(
+                stamp=time.time(), feasible=True, z_star=(0.1, 0.2), H=30.0,
+                branch=Branch(jaw_flipped=False, roll_turns=0),
+                T_psmbase_tip=Pose(position_m=tuple(T[:3, 3]), quaternion_xyzw=(0.0, 0.0, 0.0, 1.0)),
+            )  # fmt: skip
+        self.optimum_pub.put(message)  # type: ignore[attr-defined]
+
+    def command(self, message: Payload, name: str) -> None:
+        self.command_pub[name].put(message)  # type: ignore[index]
+
+    def engage(self) -> GuidanceState:
+        """Target 10 mm away, MTM stream good, guidance enabled; returns a state with the full capped cue."""
+        self.player.set("good")
+        self.publish_target(TARGET_OFFSET_PSM_M)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            before = len(self.states)
+            self.command(GuidanceEnable(stamp=time.time(), enabled=True), "guidance_enable")
+            try:
+                _, state = self.states.wait_for(
+                    lambda s: s.enabled and float(np.linalg.norm(s.wrench[:3])) > CAP_N - 1e-6, 2.0, after=before
+                )
+                return state
+            except AssertionError:
+                continue  # a scheduling hiccup tripped the watchdog: enable again
+        raise AssertionError("guidance did not engage:\n" + self.service.log())
+
+
+@pytest.fixture(scope="module")
+def endpoint() -> Iterator[str]:
+    yield from router_on_free_port()
+
+
+@pytest.fixture(scope="module")
+def client(endpoint: str) -> Iterator[zenoh.Session]:
+    with open_session(connect=endpoint) as session:
+        yield session
+
+
+@pytest.fixture(scope="module")
+def rig(endpoint: str, client: zenoh.Session, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    counters = MessageCounters()
+    states: Inbox[GuidanceState] = Inbox()
+    efforts: Inbox[JointStateMsg] = Inbox()
+    holds: Inbox[EmptyMsg] = Inbox()
+    frees: Inbox[EmptyMsg] = Inbox()
+    subs: list[Any] = [
+        declare_subscriber(client, APP.guidance_state, JsonCodec(GuidanceState), states, counters=counters),
+        declare_subscriber(client, ROBOT.mtm_servo_jf, JOINT_STATE, efforts, counters=counters),
+        declare_subscriber(client, ROBOT.mtm_hold, EMPTY, holds, counters=counters),
+        declare_subscriber(client, ROBOT.mtm_free, EMPTY, frees, counters=counters),
+    ]
+    player = PlayerProcess(endpoint)
+    optimum_pub = declare_publisher(client, APP.optimiser_optimum, JsonCodec(Optimum), qos=EVENT)
+    command_pub: dict[str, Any] = {
+        name: declare_publisher(client, APP.command(name), CommandCodec(APP), qos=EVENT)
+        for name in ("guidance_enable", "gains")
+    }
+    service = ServiceProcess("guidance", endpoint, tmp_path_factory.mktemp("guidance"))
+    law = CartesianImpedance(build_mtm_model(load_mtm()), gains=EPISODE_GAINS, q_rest_mtm=Q_MTM)
+    rig = Rig(client, player, service, states, efforts, holds, frees, optimum_pub, command_pub, law)
+    try:
+        states.wait_for(lambda s: True, START_TIMEOUT_S)
+        assert optimum_pub.wait_for_subscribers(EVENT_TIMEOUT_S)
+        assert all(p.wait_for_subscribers(EVENT_TIMEOUT_S) for p in command_pub.values())
+        yield rig
+    finally:
+        code = service.stop()
+        gaps = player.close()
+        print(f"\nrobot player: {gaps} MTM gaps longer than 3 periods")
+        for pub in (optimum_pub, *command_pub.values()):
+            pub.close()
+        for sub in subs:
+            sub.close()
+        assert code == 0, service.log()
+        assert counters.total_rejected() == 0
+
+
+def _after(seq: int, periods: int) -> Callable[[GuidanceState], bool]:
+    return lambda s: s.seq >= seq + periods
+
+
+def _zero(state: GuidanceState) -> bool:
+    return all(v == 0.0 for v in state.wrench)
+
+
+# ------------------------------------------------------------------------------------------------- tests
+
+
+def test_a_target_away_from_the_hand_gives_the_capped_cue_and_eq20_efforts(rig: Rig) -> None:
+    rig.engage()
+    before = len(rig.states)
+    rig.states.wait_for(lambda s: s.seq > 0, after=before + 200)  # 200 periods at the cap
+    window = [s for _, s in rig.states.items[before:]]
+    assert all(np.linalg.norm(s.wrench[:3]) <= CAP_N + 1e-9 for s in window)
+    assert all(np.linalg.norm(s.wrench[3:]) <= EPISODE_SAFETY.torque_cap_Nm + 1e-9 for s in window)
+    engaged = [s for s in window if s.enabled]
+    assert engaged, "no engaged period in the window"
+    wrench = np.asarray(engaged[-1].wrench)
+    # The cue points from the hand to the eq. (18) target: +x of the PSM base through R_c.
+    mapping = couple_at(rig.law.kinematics.tip_pose(Q_MTM), T_PSM, 0.2)
+    T_goal = mapping.mtm_from_psm(make_transform(np.eye(3), T_PSM[:3, 3] + TARGET_OFFSET_PSM_M))
+    direction = T_goal[:3, 3] - rig.law.kinematics.tip_pose(Q_MTM)[:3, 3]
+    np.testing.assert_allclose(wrench[:3], CAP_N * direction / np.linalg.norm(direction), atol=1e-6)
+    assert engaged[-1].distance_m == pytest.approx(0.05, rel=1e-6)
+    # The efforts are eq. (20) with that wrench, as computed here in-process.
+    _, effort_msg = rig.efforts.wait_for(lambda m: True, after=max(0, len(rig.efforts) - 1))
+    expected = rig.law.joint_efforts(Q_MTM, np.zeros(7), T_goal, wrench_guidance_world=wrench).efforts_mtm_Nm
+    assert expected is not None
+    np.testing.assert_allclose(effort_msg.effort, expected, atol=1e-6)
+    assert effort_msg.name == tuple(j.name for j in load_mtm().joints)
+
+
+def test_the_state_carries_its_loop_timing(rig: Rig) -> None:
+    """Rates and latencies are benchmark figures (``needleguide bench bus``); here the stream must count
+    its periods, arrive in order and carry consistent timing stats."""
+    rig.engage()
+    before = len(rig.states)
+    t0, first = rig.states.wait_for(lambda s: True, after=before)
+    t1, last = rig.states.wait_for(_after(first.seq, 1000), timeout_s=10.0, after=before)
+    window = [s for _, s in rig.states.items[before:] if first.seq <= s.seq <= last.seq]
+    rate = (last.seq - first.seq) / (t1 - t0)
+    lost = (last.seq - first.seq + 1) - len(window)
+    latencies = np.array([s.stats.latency_s for s in window if s.stats and s.stats.latency_s is not None])
+    compute = np.array([s.stats.compute_s for s in window if s.stats])
+    assert first.stats is not None and last.stats is not None
+    misses = last.stats.deadline_misses - first.stats.deadline_misses
+    print(
+        f"\nstate rate {rate:.0f} Hz, lost {lost}; MTM arrival -> effort publish "
+        f"p50 {1e3 * np.median(latencies):.2f} ms, "
+        f"p99 {1e3 * np.quantile(latencies, 0.99):.2f} ms, max {1e3 * latencies.max():.2f} ms; compute p50 "
+        f"{1e6 * np.median(compute):.0f} us p99 {1e6 * np.quantile(compute, 0.99):.0f} us; deadline misses {misses} "
+        f"of {last.seq - first.seq}; engaged periods {len(latencies)}"
+    )
+    seqs = [s.seq for s in window]
+    assert seqs == sorted(set(seqs)), "guidance states out of order or repeated"
+    assert len(latencies) > 0 and np.all(latencies >= 0.0)
+    assert np.all(compute > 0.0)
+    assert misses >= 0 and last.stats.loops > first.stats.loops
+
+
+def _watchdog(state: GuidanceState) -> bool:
+    return state.fault is not None and state.fault.startswith("watchdog")
+
+
+ATTEMPTS = 8  # a loaded machine may trip the 3 ms watchdog on its own before the test's action; then retry
+
+
+def test_a_stopped_mtm_stream_trips_the_watchdog_and_only_re_enable_resumes(rig: Rig) -> None:
+    for _ in range(ATTEMPTS):
+        rig.engage()
+        holds_before, states_before = len(rig.holds), len(rig.states)
+        t_last = rig.player.set("stop")
+        t_hold, _ = rig.holds.wait_for(lambda m: True, after=holds_before)
+        t_fault, faulted = rig.states.wait_for(lambda s: _watchdog(s) and _zero(s), after=states_before)
+        if t_hold > t_last:  # not a trip of its own before the stream stopped
+            break
+        rig.player.set("good")
+    else:
+        raise AssertionError("the watchdog kept tripping before the stream was stopped")
+    trip_s, hold_s = t_fault - t_last, t_hold - t_last
+    print(f"\nwatchdog: last MTM sample -> zero-cue state {1e3 * trip_s:.1f} ms, -> hold {1e3 * hold_s:.1f} ms")
+    assert trip_s < 3 * PERIOD_S + WATCHDOG_SLACK_S and hold_s < 3 * PERIOD_S + WATCHDOG_SLACK_S
+    assert not faulted.enabled and faulted.status == "stale_input"
+    # No more efforts once faulted; fresh data alone does not resume.
+    efforts_at_fault = len(rig.efforts)
+    rig.player.set("good")
+    resumed = len(rig.states)
+    _, later = rig.states.wait_for(_after(faulted.seq, 300), after=resumed)
+    assert _watchdog(later) and _zero(later) and not later.enabled
+    assert all(_zero(s) for _, s in rig.states.items[resumed:])
+    assert len(rig.efforts) - efforts_at_fault <= 1  # at most one effort message was already in flight
+    # An explicit re-enable does, and tells the arm to let go.
+    frees_before = len(rig.frees)
+    rig.engage()
+    rig.frees.wait_for(lambda m: True, after=frees_before)
+
+
+def test_nan_mtm_state_is_refused_counted_and_the_loop_lives(rig: Rig) -> None:
+    state = rig.engage()
+    assert state.stats is not None
+    rejected_before = state.stats.rejected
+    before = len(rig.states)
+    rig.player.set("nan")
+    _, faulted = rig.states.wait_for(_watchdog, after=before)
+    assert _zero(faulted)
+    _, later = rig.states.wait_for(_after(faulted.seq, 200), after=before)
+    assert later.stats is not None and later.stats.rejected >= rejected_before + 100
+    assert _zero(later) and _watchdog(later)
+    rig.engage()
+
+
+def test_an_infeasible_optimum_gives_zero_force(rig: Rig) -> None:
+    for _ in range(ATTEMPTS):
+        rig.engage()
+        before = len(rig.states)
+        rig.publish_target(None)
+        _, state = rig.states.wait_for(lambda s: _watchdog(s) or (s.fault or "").startswith("no target"), after=before)
+        if not _watchdog(state):
+            break
+    else:
+        raise AssertionError("the watchdog kept tripping")
+    assert _zero(state) and state.distance_m is None and state.fault is not None and "test: no grasp" in state.fault
+    efforts_before = len(rig.efforts)
+    _, still = rig.states.wait_for(_after(state.seq, 100), after=before)
+    assert _zero(still)
+    if not _watchdog(still):
+        rig.efforts.wait_for(lambda m: True, after=efforts_before)  # the free master is still compensated
+    rig.engage()
+
+
+def _config(rig: Rig) -> dict[str, object]:
+    return dict(get_config(rig.client, APP, "guidance", timeout_s=EVENT_TIMEOUT_S).values)
+
+
+def test_an_unstable_gain_is_refused_and_the_gains_stay(rig: Rig) -> None:
+    assert wait_for_queryable(rig.client, APP.config_get("guidance"), EVENT_TIMEOUT_S)
+    before = _config(rig)
+    unstable = Gains(
+        stamp=time.time(), mass=(0.01,) * 6, stiffness=(10.0, 10.0, 10.0, 0.1, 0.1, 0.1), damping=(50.0,) * 6
+    )
+    rig.command(unstable, "gains")
+    deadline = time.monotonic() + EVENT_TIMEOUT_S
+    after = _config(rig)
+    while after["gains_refused"] == before["gains_refused"] and time.monotonic() < deadline:
+        after = _config(rig)  # each query is a round trip to the service: an event, not a sleep
+    assert after["gains_refused"] == int(before["gains_refused"]) + 1  # type: ignore[call-overload]
+    assert "unstable" in str(after["last_gains_refusal"])
+    assert after["stiffness"] == before["stiffness"] and after["damping"] == before["damping"]
+    # A stable set is taken.
+    softer = Gains(
+        stamp=time.time(), mass=tuple(EPISODE_GAINS.mass), stiffness=(50.0, 50.0, 50.0, 1.0, 1.0, 1.0),
+        damping=tuple(EPISODE_GAINS.damping),
+    )  # fmt: skip
+    rig.command(softer, "gains")
+    deadline = time.monotonic() + EVENT_TIMEOUT_S
+    while _config(rig)["stiffness"] != [50.0, 50.0, 50.0, 1.0, 1.0, 1.0] and time.monotonic() < deadline:
+        pass
+    assert _config(rig)["stiffness"] == [50.0, 50.0, 50.0, 1.0, 1.0, 1.0]
+
+
+if __name__ == "__main__":  # the robot player process (PlayerProcess)
+    _player_main(sys.argv[1])
