@@ -102,6 +102,6 @@ class GuidanceController:
         if self.mode is GuidanceMode.JOINT_EFFORTS:
             w_h = None if wrench_hand_world is None or not _finite(wrench_hand_world) else wrench_hand_world
             efforts = self.law.joint_efforts(
-                q_mtm, qd_mtm, T_target, wrench_guidance_world=wrench, wrench_hand_world=w_h
+                q_mtm, qd_mtm, T_target, wrench_guidance_world=wrench, wrench_hand_world=w_h, evaluated=raw
             ).efforts_mtm_Nm
         return GuidanceCommand(self.mode, wrench, body, efforts, safe.status, tank_energy)

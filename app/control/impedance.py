@@ -115,13 +115,19 @@ class CartesianImpedance:
         *,
         wrench_guidance_world: Array | None = None,
         wrench_hand_world: Array | None = None,
+        evaluated: ImpedanceStep | None = None,
     ) -> ImpedanceStep:
         """Output mode 1 (``servo_jf``): eq. (20) efforts [N·m].
 
         ``wrench_guidance_world`` replaces the law's own K_p x~ + K_d x~' (e.g. after the safety
         filter); ``wrench_hand_world`` is the measured or estimated operator wrench (zero if None).
+        ``evaluated``: the step :meth:`guidance_wrench` already computed at the same q, qd and target,
+        whose kinematics are reused (the guidance loop's hot path evaluates them once per period).
         """
-        tip, analytic = self.evaluate(q_mtm, qd_mtm, T_base_target)
+        if evaluated is not None:
+            tip, analytic = evaluated.tip, evaluated.analytic
+        else:
+            tip, analytic = self.evaluate(q_mtm, qd_mtm, T_base_target)
         q, qd = tip.q_mtm, tip.qd_mtm
         if wrench_guidance_world is None:
             w_g_A = self.spring_damper_wrench_analytic(analytic)

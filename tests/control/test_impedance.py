@@ -78,3 +78,16 @@ def test_master_slave_mapping_round_trip_and_scale() -> None:
     T_moved[:3, 3] += [0.001, 0.0, 0.0]
     shift = mapping.mtm_from_psm(T_moved)[:3, 3] - mapping.mtm_from_psm(T_psm)[:3, 3]
     assert np.linalg.norm(shift) == pytest.approx(0.005, rel=1e-12)  # 1 mm at the PSM is 5 mm at scale 0.2
+
+
+def test_reusing_the_evaluated_kinematics_gives_the_same_efforts() -> None:
+
+    law = CartesianImpedance(build_mtm_model(load_mtm()))
+    q = np.array([0.1, 0.3, 0.2, 0.4, -0.2, 0.1, 0.3])
+    qd = np.full(7, 0.05)
+    T = law.kinematics.tip_pose(q).copy()
+    T[:3, 3] += [0.01, -0.02, 0.005]
+    step = law.guidance_wrench(q, qd, T)
+    fresh = law.joint_efforts(q, qd, T, wrench_guidance_world=step.wrench_guidance_world)
+    reused = law.joint_efforts(q, qd, T, wrench_guidance_world=step.wrench_guidance_world, evaluated=step)
+    np.testing.assert_array_equal(reused.efforts_mtm_Nm, fresh.efforts_mtm_Nm)
