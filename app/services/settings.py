@@ -28,7 +28,7 @@ class Settings(BaseSettings):
 
     connect: str = Field(default=DEFAULT_ROUTER, description="Zenoh endpoint the services connect to")
     profile: Literal["sim", "dvrk"] = Field(default="sim", description="sim: the simulated dVRK; dvrk: a real one")
-    scenario: str = "paper-exp1"
+    scenario: str = "sh26-port"
     robot_prefix: str = Field(default="", description="zenoh-bridge-ros2dds namespace, e.g. 'dvrk'")
     psm: str = "PSM1"
     mtm: str = "MTMR"
