@@ -227,7 +227,7 @@ def _cmd_step_response(args: argparse.Namespace) -> None:
     )
 
 
-SERVICE_MODULES = ("sim", "optimiser", "guidance", "grasp")
+SERVICE_MODULES = ("sim", "optimiser", "guidance", "grasp", "recorder")
 
 
 def _settings(args: argparse.Namespace) -> Any:
@@ -265,7 +265,35 @@ def _cmd_up(args: argparse.Namespace) -> None:
     launcher.run()
 
 
+def _cmd_record(args: argparse.Namespace) -> None:
+    from app.services.recorder import record
+
+    raise SystemExit(record(_settings(args), out=args.out, duration_s=args.duration))
+
+
+def _cmd_replay(args: argparse.Namespace) -> None:
+    from app.services.replay import replay
+
+    settings = _settings(args)
+    print(f"[needleguide] replaying {args.file} on {settings.connect} (Ctrl-C stops)", file=sys.stderr, flush=True)
+    try:
+        stats = replay(args.file, connect=settings.connect, speed=args.speed, loop=args.loop)
+    except KeyboardInterrupt:
+        return
+    _emit(
+        {"file": args.file, "messages": stats.messages, "loops": stats.loops, "duration_s": stats.duration_s},
+        args.json,
+        lambda p: f"replayed {p['messages']} messages in {p['duration_s']:.1f} s",
+    )
+
+
 def _cmd_bench(args: argparse.Namespace) -> None:
+    if args.what == "bus":
+        from app.services.bench import run_bus_benchmark
+
+        payload = run_bus_benchmark(duration_s=3.0 if args.quick else args.duration, stale_periods=args.stale_periods)
+        _emit(payload, args.json, lambda p: json.dumps(_jsonable(p), indent=2))
+        return
     from app.benchmarks import run_benchmarks
 
     payload = run_benchmarks(quick=args.quick)
@@ -338,8 +366,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT", help="embedded router endpoint")
     p.add_argument("--router", default=None, metavar="ENDPOINT", help="use this external router instead")
 
+    p = add("record", _cmd_record, "record every documented key of the bus to an MCAP file")
+    p.add_argument("--connect", default=None, metavar="ENDPOINT", help="zenoh router, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--out", default=None, metavar="FILE", help="default recordings/needleguide-<time>.mcap")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.set_defaults(scenario=None)
+
+    p = add("replay", _cmd_replay, "republish an MCAP recording on the bus with its original timing")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--connect", default=None, metavar="ENDPOINT", help="zenoh router, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X", help="time scale: 2 plays twice as fast")
+    p.add_argument("--loop", action="store_true", help="start again after the last message")
+    p.set_defaults(scenario=None)
+
     p = add("bench", _cmd_bench, "performance figures, all measured in this run")
+    p.add_argument("what", nargs="?", choices=["optimiser", "bus"], default="optimiser")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
+    p.add_argument("--duration", type=float, default=10.0, help="bus: seconds recorded")
+    p.add_argument("--stale-periods", type=int, default=3, help="bus: the guidance watchdog's limit [periods]")
     return parser
 
 

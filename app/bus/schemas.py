@@ -164,6 +164,9 @@ class LoopStats(Payload):
     loops: Annotated[int, Field(ge=0)]  # periods run since the service started
     deadline_misses: Annotated[int, Field(ge=0)]  # periods whose work ended after the period did (cumulative)
     rejected: Annotated[int, Field(ge=0)]  # input messages refused so far (malformed, NaN, oversized, wrong shape)
+    # Header stamp of the MTMR/measured_js this period's command was computed from: state.stamp minus it is
+    # the latency from the MTM state's publication to the command (same clock on one machine).
+    input_stamp: Stamp | None = None
 
 
 class GuidanceState(Payload):

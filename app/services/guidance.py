@@ -194,6 +194,7 @@ class GuidanceLoop:
         self.mapping: MasterSlaveMapping | None = None
         self.seq = 0
         self.loops = 0
+        self.input_stamp_s: float | None = None  # stamp of the MTM state the current period used
         self.deadline_misses = 0
         self.gains_refused = 0
         self.last_gains_refusal = ""
@@ -424,6 +425,7 @@ class GuidanceLoop:
         if not_ready is not None:
             self.mapping = None
             return None, not_ready, None
+        self.input_stamp_s = mtm.message.stamp.to_seconds()
         q = mtm.message.position
         qd = mtm.message.velocity if mtm.message.velocity.size else np.zeros(MTM_JOINTS)
         if not self.armed:
@@ -470,6 +472,7 @@ class GuidanceLoop:
     def period(self, now_s: float) -> None:
         """Everything of one period: decide, command the master, publish the state."""
         latency = None
+        self.input_stamp_s = None
         try:
             out, fault, arrival_s = self.step(now_s)
             if out is not None:
@@ -486,6 +489,7 @@ class GuidanceLoop:
             loops=self.loops,
             deadline_misses=self.deadline_misses,
             rejected=self.ctx.counters.total_rejected(),
+            input_stamp=self.input_stamp_s if out is not None else None,
         )
         self._publish_state(out, fault, stats)
 

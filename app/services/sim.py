@@ -36,7 +36,7 @@ from app.bus.cdr_stream import joint_state_stream, pose_stream, wrench_stream
 from app.bus.codec import Codec
 from app.bus.errors import MessageRejected
 from app.bus.messages import JointStateMsg, OperatingState, OperatingStateMsg, PoseMsg, Stamp, StringStampedMsg
-from app.bus.schemas import COMMAND_MAX_BYTES, ConfigValue, JsonCodec, Reset, Scenario, SimHand
+from app.bus.schemas import COMMAND_MAX_BYTES, ConfigValue, JsonCodec, NeedleNudge, Reset, Scenario, SimHand
 from app.bus.session import EVENT, STATE, Received, TypedPublisher
 from app.errors import NeedleGuideError
 from app.grasp.problem import GraspProblem
@@ -135,6 +135,7 @@ SERVO_JF = Checked(JOINT_STATE, _joint_field("effort", 7))
 JAW_SERVO_JP = Checked(JOINT_STATE, _joint_field("position", 1))
 HAND = JsonCodec(SimHand, COMMAND_MAX_BYTES)
 RESET = JsonCodec(Reset, COMMAND_MAX_BYTES)
+NUDGE = JsonCodec(NeedleNudge, COMMAND_MAX_BYTES)
 SCENARIO = JsonCodec(Scenario, COMMAND_MAX_BYTES)
 
 
@@ -271,6 +272,7 @@ class SimService:
         self._subscribe(app.sim_hand, HAND, self._hand)
         self._subscribe(app.command("reset"), RESET, lambda _: self._rebuild(self.scenario))
         self._subscribe(app.command("scenario"), SCENARIO, lambda m: self._rebuild(m.name))
+        self._subscribe(app.command("needle_nudge"), NUDGE, self._nudge)
 
     def core_proxy(self) -> SimulatedDvrk:
         return self.core  # looked up when the command runs: a reset replaces the core
@@ -319,6 +321,19 @@ class SimService:
             )
         else:
             core.release_hand()
+
+    def _nudge(self, message: NeedleNudge) -> None:
+        """Move the tracked needle (the sim plays the tracker): a turn about its own centre, then a shift,
+        both in world axes. (The jaw-contact model of the simulated PSM keeps the start pose.)"""
+        from app.grasp.stitch import axis_angle_matrix
+
+        w = np.asarray(message.rotation_rad, dtype=float)
+        angle = float(np.linalg.norm(w))
+        R = axis_angle_matrix(w / angle, angle) if angle > 0.0 else np.eye(3)
+        T = self._T_world_needle.copy()
+        T[:3, :3] = R @ T[:3, :3]
+        T[:3, 3] = T[:3, 3] + np.asarray(message.translation_m, dtype=float)
+        self._T_world_needle = T
 
     def _rebuild(self, scenario: str) -> None:
         """Back to the start of ``scenario`` (reset, or a scenario command); an unknown name is refused."""
