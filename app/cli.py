@@ -235,7 +235,12 @@ def _settings(args: argparse.Namespace) -> Any:
 
     from app.services.settings import Settings
 
-    overrides = {k: v for k, v in (("connect", getattr(args, "connect", None)), ("scenario", args.scenario)) if v}
+    pairs = (
+        ("connect", getattr(args, "connect", None)),
+        ("scenario", args.scenario),
+        ("profile", getattr(args, "profile", None)),
+    )
+    overrides = {k: v for k, v in pairs if v}
     try:
         return Settings(**overrides)
     except ValidationError as exc:
@@ -252,12 +257,12 @@ def _cmd_service(args: argparse.Namespace) -> None:
 
 
 def _cmd_up(args: argparse.Namespace) -> None:
-    from app.services.launcher import HEADLESS_SERVICES, Launcher
+    from app.services.launcher import Launcher, services_for
 
     settings = _settings(args)
     if not args.headless:
         print("[needleguide] the dashboard and API are not built yet: starting the headless system", file=sys.stderr)
-    launcher = Launcher(settings, services=HEADLESS_SERVICES, listen=args.listen, router=args.router)
+    launcher = Launcher(settings, services=services_for(settings), listen=args.listen, router=args.router)
     launcher.start()
     print(
         f"[needleguide] bus: {launcher.connect}  scenario: {settings.scenario}  (Ctrl-C stops everything)", flush=True
@@ -362,6 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("up", _cmd_up, "run the whole system: router, simulated dVRK, optimiser, guidance")
     p.add_argument("--headless", action="store_true", help="no UI or API (the default until they exist)")
+    p.add_argument(
+        "--profile", choices=["sim", "dvrk"], default=None, help="dvrk: a real dVRK behind zenoh-bridge-ros2dds"
+    )
     p.add_argument("--scenario", default=None)
     p.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT", help="embedded router endpoint")
     p.add_argument("--router", default=None, metavar="ENDPOINT", help="use this external router instead")

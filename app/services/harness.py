@@ -19,7 +19,7 @@ from typing import Any, Generic, TypeVar
 from app.bus.codec import Codec
 from app.bus.counters import MessageCounters
 from app.bus.errors import BusTimeout
-from app.services.launcher import HEADLESS_SERVICES, Launcher, service_command
+from app.services.launcher import Launcher, service_command, services_for
 from app.services.settings import Settings
 
 __all__ = ["Expectation", "HeadlessSystem"]
@@ -35,7 +35,7 @@ class HeadlessSystem:
         self,
         settings: Settings | None = None,
         *,
-        services: Sequence[str] = HEADLESS_SERVICES,
+        services: Sequence[str] | None = None,
         command: Callable[[str, str], list[str]] = service_command,
     ) -> None:
         from app.bus.session import free_tcp_port, tcp_endpoint
@@ -45,7 +45,8 @@ class HeadlessSystem:
         self.settings = base.model_copy(update={"connect": self.endpoint})
         self.keys = self.settings.bus_keys()
         self.log = io.StringIO()
-        self.launcher = Launcher(self.settings, services=services, listen=self.endpoint, out=self.log, command=command)
+        chosen = services_for(self.settings) if services is None else services
+        self.launcher = Launcher(self.settings, services=chosen, listen=self.endpoint, out=self.log, command=command)
         self.counters = MessageCounters()
         self.session: Any = None
         self._alive: set[str] = set()

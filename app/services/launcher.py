@@ -23,9 +23,16 @@ from typing import Any, TextIO
 
 from app.services.settings import DEFAULT_ROUTER, Settings
 
-__all__ = ["HEADLESS_SERVICES", "Launcher", "ManagedService", "service_command"]
+__all__ = ["HEADLESS_SERVICES", "Launcher", "ManagedService", "service_command", "services_for"]
 
 HEADLESS_SERVICES: tuple[str, ...] = ("sim", "optimiser", "guidance", "grasp")
+
+
+def services_for(settings: Settings) -> tuple[str, ...]:
+    """The headless services of a profile: a real dVRK (``dvrk``) brings its own arms, so no simulator."""
+    return HEADLESS_SERVICES if settings.profile == "sim" else tuple(s for s in HEADLESS_SERVICES if s != "sim")
+
+
 MIN_BACKOFF_S = 0.5
 MAX_BACKOFF_S = 5.0
 STABLE_AFTER_S = 10.0  # a service that ran this long has its back-off reset
