@@ -58,7 +58,8 @@ class ServiceProcess:
     def __init__(self, name: str, endpoint: str, log_dir: Path, env: dict[str, str] | None = None) -> None:
         self.log_path = log_dir / f"{name}.log"
         self._log = self.log_path.open("w")
-        full_env = {**os.environ, "NEEDLEGUIDE_CONNECT": endpoint, **(env or {})}
+        # The tests are written against paper-exp1 (the system default is the realistic sh26-port).
+        full_env = {**os.environ, "NEEDLEGUIDE_CONNECT": endpoint, "NEEDLEGUIDE_SCENARIO": "paper-exp1", **(env or {})}
         self.process = subprocess.Popen(
             [sys.executable, "-m", f"app.services.{name}"],
             env=full_env,
