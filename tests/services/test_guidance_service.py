@@ -50,13 +50,7 @@ from app.models import build_mtm_model, load_mtm
 from app.services.guidance import couple_at
 from app.services.runtime import pace
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
-from tests.services.test_optimiser_service import (
-    EVENT_TIMEOUT_S,
-    START_TIMEOUT_S,
-    Inbox,
-    ServiceProcess,
-    router_on_free_port,
-)
+from tests.services.support import EVENT_TIMEOUT_S, START_TIMEOUT_S, Inbox, ServiceProcess
 
 ROBOT = RobotKeys()
 APP = AppKeys()
@@ -228,17 +222,6 @@ class Rig:
             except AssertionError:
                 continue  # a scheduling hiccup tripped the watchdog: enable again
         raise AssertionError("guidance did not engage:\n" + self.service.log())
-
-
-@pytest.fixture(scope="module")
-def endpoint() -> Iterator[str]:
-    yield from router_on_free_port()
-
-
-@pytest.fixture(scope="module")
-def client(endpoint: str) -> Iterator[zenoh.Session]:
-    with open_session(connect=endpoint) as session:
-        yield session
 
 
 @pytest.fixture(scope="module")
