@@ -45,3 +45,15 @@ def random_q(rng: np.random.Generator, n: int) -> np.ndarray:
     lo = np.array([-1.5, -0.9, 0.03, -4.4, -1.35, -1.35])
     hi = np.array([1.5, 0.9, 0.24, 4.4, 1.35, 1.35])
     return rng.uniform(lo, hi, size=(n, 6))
+
+
+_SYSTEM_DIRS = ("services", "api", "dashboard")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests that run real service processes share one xdist worker (``--dist loadgroup``): two whole
+    systems at once on a 2-core machine starve each other's 1 kHz loops; the pure tests fill the other."""
+    for item in items:
+        parts = item.path.parts
+        if "tests" in parts and parts[parts.index("tests") + 1] in _SYSTEM_DIRS:
+            item.add_marker(pytest.mark.xdist_group("system"))

@@ -160,10 +160,11 @@ class GuidanceLoop:
         self.controller = GuidanceController(self.law, mode=self.mode, limits=self.limits, dt_s=self.period_s)
         robot, app = ctx.keys.robot, ctx.keys.app
         state_rate = s.state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
+        psm_rate = s.psm_state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
         self.watchdog = FreshnessWatchdog(
             [
                 StreamSpec(robot.mtm_measured_js, state_rate, s.stale_periods),
-                StreamSpec(robot.psm_measured_cp, state_rate, s.stale_periods),
+                StreamSpec(robot.psm_measured_cp, psm_rate, s.stale_periods),
             ]
         )
         self.hand_max_age_s = s.stale_periods / state_rate

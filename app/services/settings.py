@@ -33,7 +33,10 @@ class Settings(BaseSettings):
     psm: str = "PSM1"
     mtm: str = "MTMR"
     guidance_rate_hz: float = Field(default=1000.0, gt=0.0, le=2000.0)
-    state_rate_hz: float = Field(default=1000.0, gt=0.0, le=2000.0, description="rate of simulated arm state")
+    state_rate_hz: float = Field(default=1000.0, gt=0.0, le=2000.0, description="rate of the (simulated) MTM state")
+    psm_state_rate_hz: float = Field(
+        default=100.0, gt=0.0, le=2000.0, description="rate of the PSM state (the dVRK's default ROS rate)"
+    )
     teleoperation_scale: float = Field(default=0.2, gt=0.0, le=1.0)
     guidance_mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
     stale_periods: int = Field(default=3, ge=1, le=100)

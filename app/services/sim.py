@@ -165,7 +165,8 @@ class StateStreams:
             "needle": declare(robot.needle_measured_cp, POSE_STAMPED),
         }
 
-    def publish(self, state: DvrkState, stamp: Stamp) -> None:
+    def publish(self, state: DvrkState, stamp: Stamp, *, psm: bool = True) -> None:
+        """The MTM's streams every period; the PSM's when ``psm`` (they run at ``psm_state_rate_hz``)."""
         p = self.pub
         p["mtm_js"].put_bytes(
             self.mtm_js.encode(stamp, np.concatenate((state.q_mtm, state.qd_mtm, state.effort_mtm_Nm)))
@@ -173,6 +174,8 @@ class StateStreams:
         p["mtm_cp"].put_bytes(self.mtm_cp.encode(stamp, _pose_values(state.T_mtmbase_mtmtip)))
         p["mtm_cf"].put_bytes(self.wrench.encode(stamp, state.wrench_hand_tip))
         p["gripper"].put_bytes(self.one_joint["gripper"].encode(stamp, [state.gripper_rad]))
+        if not psm:
+            return
         p["psm_js"].put_bytes(self.psm_js.encode(stamp, np.concatenate((state.q_psm, state.qd_psm))))
         p["psm_cp"].put_bytes(self.psm_cp.encode(stamp, _pose_values(state.T_psmbase_psmtip)))
         p["jaw"].put_bytes(self.one_joint["jaw"].encode(stamp, [state.jaw_rad]))
@@ -391,6 +394,7 @@ class SimService:
     def run(self) -> None:
         period_s = 1.0 / self.ctx.settings.state_rate_hz
         needle_every = max(1, round(self.ctx.settings.state_rate_hz / NEEDLE_RATE_HZ))
+        psm_every = max(1, round(self.ctx.settings.state_rate_hz / self.ctx.settings.psm_state_rate_hz))
         status_every = max(1, round(self.ctx.settings.state_rate_hz / OPERATING_STATE_RATE_HZ))
         start_s = time.monotonic()
         steps = 0
@@ -406,16 +410,16 @@ class SimService:
             for _ in range(due):
                 state = self.core.step()
             steps += due
-            self._publish(state, needle_every, status_every)
+            self._publish(state, needle_every, status_every, psm_every)
             self.counts.periods += 1
             if time.monotonic() > deadline:
                 self.counts.late_periods += 1
             deadline = pace(period_s, deadline)
 
-    def _publish(self, state: DvrkState, needle_every: int, status_every: int) -> None:
+    def _publish(self, state: DvrkState, needle_every: int, status_every: int, psm_every: int) -> None:
         stamp = Stamp.now()
-        self.streams.publish(state, stamp)
         n = self.counts.periods
+        self.streams.publish(state, stamp, psm=n % psm_every == 0)
         if n % needle_every == 0:
             self.streams.publish_needle(self._T_world_needle, stamp)
         if n % status_every == 0 or self._arm_changed.is_set():

@@ -96,7 +96,9 @@ class FakeBridge:
 
 @pytest.fixture(scope="module")
 def dvrk_system() -> Iterator[HeadlessSystem]:
-    settings = Settings(scenario=SCENARIO, profile="dvrk", robot_prefix=PREFIX)
+    # This test is about types and readiness, not the watchdog (tested in test_guidance_service): 10 periods
+    # of the dVRK's 100 Hz (100 ms) keep a loaded test machine from tripping it between the bridge's samples.
+    settings = Settings(scenario=SCENARIO, profile="dvrk", robot_prefix=PREFIX, stale_periods=10)
     with HeadlessSystem(settings) as system:
         assert "sim" not in system.launcher.services  # a real robot brings its own arms
         yield system

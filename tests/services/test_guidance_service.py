@@ -54,7 +54,11 @@ from tests.services.support import EVENT_TIMEOUT_S, START_TIMEOUT_S, Inbox, Serv
 
 ROBOT = RobotKeys()
 APP = AppKeys()
-PERIOD_S = 1e-3
+# The robot side plays its state at 200 Hz (the guidance loop itself stays at 1 kHz): the watchdog's
+# three periods are then 15 ms, which this loaded 2-core test machine holds without tripping on its own.
+# The 1 kHz case is measured by `needleguide bench bus`.
+STATE_RATE_HZ = 200.0
+PERIOD_S = 1.0 / STATE_RATE_HZ
 CAP_N = EPISODE_SAFETY.force_cap_N
 Q_MTM = np.radians(np.array(NOMINAL_Q_MTM_DEG))
 T_PSM = make_transform(np.eye(3), [0.01, -0.02, -0.12])  # PSM tool tip in the PSM base [m]
@@ -243,7 +247,8 @@ def rig(endpoint: str, client: zenoh.Session, tmp_path_factory: pytest.TempPathF
         name: declare_publisher(client, APP.command(name), CommandCodec(APP), qos=EVENT)
         for name in ("guidance_enable", "gains")
     }
-    service = ServiceProcess("guidance", endpoint, tmp_path_factory.mktemp("guidance"))
+    rates = {"NEEDLEGUIDE_STATE_RATE_HZ": str(STATE_RATE_HZ), "NEEDLEGUIDE_PSM_STATE_RATE_HZ": str(STATE_RATE_HZ)}
+    service = ServiceProcess("guidance", endpoint, tmp_path_factory.mktemp("guidance"), env=rates)
     law = CartesianImpedance(build_mtm_model(load_mtm()), gains=EPISODE_GAINS, q_rest_mtm=Q_MTM)
     rig = Rig(client, player, service, states, efforts, holds, frees, optimum_pub, command_pub, law)
     try:
@@ -330,7 +335,7 @@ def _watchdog(state: GuidanceState) -> bool:
     return state.fault is not None and state.fault.startswith("watchdog")
 
 
-ATTEMPTS = 8  # a loaded machine may trip the 3 ms watchdog on its own before the test's action; then retry
+ATTEMPTS = 8  # a loaded machine may trip the watchdog on its own before the test's action; then retry
 
 
 def test_a_stopped_mtm_stream_trips_the_watchdog_and_only_re_enable_resumes(rig: Rig) -> None:
@@ -371,8 +376,9 @@ def test_nan_mtm_state_is_refused_counted_and_the_loop_lives(rig: Rig) -> None:
     rig.player.set("nan")
     _, faulted = rig.states.wait_for(_watchdog, after=before)
     assert _zero(faulted)
-    _, later = rig.states.wait_for(_after(faulted.seq, 200), after=before)
-    assert later.stats is not None and later.stats.rejected >= rejected_before + 100
+    _, later = rig.states.wait_for(_after(faulted.seq, 1000), after=before)  # 1 s of loop periods
+    # About STATE_RATE_HZ NaN samples arrive in that second; each is refused and counted.
+    assert later.stats is not None and later.stats.rejected >= rejected_before + STATE_RATE_HZ / 4
     assert _zero(later) and _watchdog(later)
     rig.engage()
 
