@@ -227,7 +227,7 @@ def _cmd_step_response(args: argparse.Namespace) -> None:
     )
 
 
-SERVICE_MODULES = ("sim", "optimiser", "guidance", "grasp", "recorder")
+SERVICE_MODULES = ("sim", "optimiser", "guidance", "grasp", "recorder", "api", "dashboard")
 
 
 def _settings(args: argparse.Namespace) -> Any:

@@ -1,0 +1,72 @@
+"""``/api/v1/sessions``: the training records — attempts, per-trainee summaries, CSV export, start and end."""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query
+from fastapi.responses import Response
+
+from app.api.auth import Principal
+from app.api.deps import Ctx, ReadPrincipal, command
+from app.api.errors import Conflict, Forbidden, NotFound
+from app.api.models import AttemptEnd, AttemptStart, UserName
+from app.api.records import AttemptRecord, TraineeSummary
+
+router = APIRouter(prefix="/sessions", tags=["sessions"])
+Trainee = Annotated[UserName | None, Query(description="only this trainee's attempts")]
+
+
+@router.get("/attempts")
+def list_attempts(
+    ctx: Ctx, _who: ReadPrincipal, trainee: Trainee = None, limit: Annotated[int, Query(ge=1, le=10_000)] = 200
+) -> list[AttemptRecord]:
+    return ctx.db.attempts(trainee=trainee, limit=limit)
+
+
+@router.get("/export.csv", response_class=Response)
+def export_csv(ctx: Ctx, _who: ReadPrincipal, trainee: Trainee = None) -> Response:
+    return Response(
+        ctx.db.csv(trainee=trainee),
+        media_type="text/csv; charset=utf-8",
+        headers={"Content-Disposition": 'attachment; filename="needleguide-attempts.csv"'},
+    )
+
+
+@router.get("/trainees")
+def trainees(ctx: Ctx, _who: ReadPrincipal) -> list[TraineeSummary]:
+    return ctx.db.summaries()
+
+
+@router.get("/attempts/{attempt_id}")
+def get_attempt(attempt_id: int, ctx: Ctx, _who: ReadPrincipal) -> AttemptRecord:
+    try:
+        return ctx.db.get(attempt_id)
+    except KeyError:
+        raise NotFound(f"no attempt {attempt_id}") from None
+
+
+@router.post("/attempts", status_code=201)
+def start_attempt(
+    body: AttemptStart, ctx: Ctx, who: Annotated[Principal, Depends(command("trainee", "supervisor"))]
+) -> AttemptRecord:
+    trainee = body.trainee or who.user
+    if who.role == "trainee" and trainee != who.user:
+        raise Forbidden("a trainee starts attempts only for themself")
+    return ctx.attempts.start(trainee)
+
+
+@router.post("/attempts/{attempt_id}/end")
+def end_attempt(
+    attempt_id: int,
+    body: AttemptEnd,
+    ctx: Ctx,
+    who: Annotated[Principal, Depends(command("trainee", "supervisor"))],
+) -> AttemptRecord:
+    attempt = get_attempt(attempt_id, ctx, who)
+    if who.role == "trainee" and attempt.trainee != who.user:
+        raise Forbidden("a trainee ends only their own attempts")
+    if attempt.status not in ("open", "grasped"):
+        raise Conflict(f"attempt {attempt_id} is already {attempt.status}")
+    return ctx.db.update(attempt_id, status=body.status, ended_at=time.time())

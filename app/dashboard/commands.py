@@ -1,0 +1,120 @@
+"""Operator commands from the dashboard: permission, validation, then one bus message each.
+
+The server-side handlers behind every control. A browser's request reaches the bus only through
+:class:`CommandHandlers`: first :func:`~app.dashboard.roles.check_permission` for the connection's
+role, then the value checks, then ``publish``. Each call returns a :class:`Outcome` whose message the
+page shows; nothing raises into viser's callback threads.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+import time
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import dataclass, field
+
+from app.bus.schemas import AcceptGrasp, Gains, GuidanceEnable, Payload, Reset, Scenario
+from app.control.errors import InvalidGain
+from app.control.gains import ImpedanceGains
+from app.control.safety import SafetyLimits
+from app.dashboard.errors import DashboardError, PermissionRefused
+from app.dashboard.gains_form import derived, validated_gains
+from app.dashboard.roles import Role, check_permission
+
+__all__ = ["CommandHandlers", "Outcome", "Publish"]
+
+Publish = Callable[[str, Payload], None]  # (command name, payload)
+_SCENARIO_NAME = re.compile(r"[A-Za-z0-9_\-]{1,64}")
+
+
+@dataclass(frozen=True)
+class Outcome:
+    ok: bool
+    message: str
+
+
+@dataclass
+class CommandHandlers:
+    """Permission + validation in front of ``publish``; counts what it refused."""
+
+    publish: Publish
+    limits: SafetyLimits
+    dt_s: float  # guidance loop period the gains are checked at
+    scenarios: Collection[str]
+    gains: ImpedanceGains = field(default_factory=ImpedanceGains)
+    refused: int = 0
+    last_refusal: str | None = None
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def _refuse(self, reason: str) -> Outcome:
+        with self._lock:
+            self.refused += 1
+            self.last_refusal = reason
+        return Outcome(False, reason)
+
+    def _run(self, role: Role, action: str, body: Callable[[], Outcome]) -> Outcome:
+        try:
+            check_permission(role, action)  # type: ignore[arg-type]
+            return body()
+        except (PermissionRefused, DashboardError, InvalidGain) as exc:
+            return self._refuse(str(exc))
+
+    def set_gains(self, role: Role, form: Mapping[str, object]) -> Outcome:
+        def body() -> Outcome:
+            gains = validated_gains(form, limits=self.limits, dt_s=self.dt_s)
+            self.publish(
+                "gains",
+                Gains(
+                    stamp=time.time(),
+                    mass=tuple(float(v) for v in gains.mass),  # type: ignore[arg-type]
+                    stiffness=tuple(float(v) for v in gains.stiffness),  # type: ignore[arg-type]
+                    damping=tuple(float(v) for v in gains.damping),  # type: ignore[arg-type]
+                ),
+            )
+            with self._lock:
+                self.gains = gains
+            d = derived(gains)
+            return Outcome(
+                True,
+                "gains sent: omega_n {:.1f} / {:.1f} rad/s, zeta {:.2f} / {:.2f} (trans / rot)".format(
+                    d.natural_frequency_rad_s["trans"],
+                    d.natural_frequency_rad_s["rot"],
+                    d.damping_ratio["trans"],
+                    d.damping_ratio["rot"],
+                ),
+            )
+
+        return self._run(role, "set_gains", body)
+
+    def guidance_enable(self, role: Role, enabled: object) -> Outcome:
+        def body() -> Outcome:
+            if not isinstance(enabled, bool):
+                raise DashboardError(f"guidance on/off must be true or false, got {type(enabled).__name__}")
+            self.publish("guidance_enable", GuidanceEnable(stamp=time.time(), enabled=enabled))
+            return Outcome(True, f"guidance {'on' if enabled else 'off'} requested")
+
+        return self._run(role, "guidance_enable", body)
+
+    def accept_grasp(self, role: Role) -> Outcome:
+        def body() -> Outcome:
+            self.publish("accept_grasp", AcceptGrasp(stamp=time.time()))
+            return Outcome(True, "accept requested: the grasp service judges the tool against the needle")
+
+        return self._run(role, "accept_grasp", body)
+
+    def reset(self, role: Role) -> Outcome:
+        def body() -> Outcome:
+            self.publish("reset", Reset(stamp=time.time()))
+            return Outcome(True, "reset requested")
+
+        return self._run(role, "reset", body)
+
+    def set_scenario(self, role: Role, name: object) -> Outcome:
+        def body() -> Outcome:
+            if not isinstance(name, str) or not _SCENARIO_NAME.fullmatch(name) or name not in self.scenarios:
+                raise DashboardError(f"scenario must be one of {', '.join(sorted(self.scenarios))}, got {name!r}")
+            self.publish("scenario", Scenario(stamp=time.time(), name=name))
+            return Outcome(True, f"scenario {name} requested")
+
+        return self._run(role, "set_scenario", body)

@@ -1,0 +1,15 @@
+"""Typed errors of the dashboard; each message says what was wrong and what is allowed."""
+
+from __future__ import annotations
+
+from app.errors import NeedleGuideError
+
+__all__ = ["DashboardError", "PermissionRefused"]
+
+
+class DashboardError(NeedleGuideError, ValueError):
+    """A value from a browser (or a setting of the dashboard) is malformed or out of range."""
+
+
+class PermissionRefused(NeedleGuideError):
+    """A connection's role does not allow the action it asked for (enforced on the server)."""

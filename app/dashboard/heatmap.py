@@ -1,0 +1,107 @@
+"""The cost map as a 2-D image: n across (tail left, tip right), alpha up; z*, alternatives, current grasp.
+
+Cells are ``cell_px`` square; infeasible cells are red with dark diagonal hatching so they read as "no"
+even without colour. Markers: z* a white ring, each alternative a small white square, the current grasp
+(the tool projected onto the manifold) a cyan cross. A colour bar on the right runs from H_min (bottom)
+to H_max (top).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from app.dashboard.colors import CostGrid, CostScale, cost_array, ramp
+from app.kinematics.se3 import Array
+
+__all__ = ["CURRENT_RGB", "OPTIMUM_RGB", "HeatMap", "heat_map"]
+
+OPTIMUM_RGB = (255, 255, 255)
+CURRENT_RGB = (0, 230, 255)
+_HATCH_RGB = (90, 10, 10)
+_BAR_PX = 10
+_GAP_PX = 4
+
+
+@dataclass(frozen=True)
+class HeatMap:
+    image: Array  # (rows, cols, 3) uint8
+    feasible: Array  # (K_n, K_a) bool
+    scale: CostScale
+    n: Array
+    alpha: Array
+    cell_px: int
+
+    def pixel_of(self, z: ArrayLike) -> tuple[int, int]:
+        """(row, col) of the pixel at the centre of the cell nearest to z = [n, alpha]."""
+        n, alpha = np.asarray(z, dtype=float)
+        i = int(np.argmin(np.abs(self.n - n)))
+        j = int(np.argmin(np.abs(self.alpha - alpha)))
+        half = self.cell_px // 2
+        return (len(self.alpha) - 1 - j) * self.cell_px + half, i * self.cell_px + half
+
+
+def _paint(image: Array, row: int, col: int, offsets: Sequence[tuple[int, int]], rgb: tuple[int, int, int]) -> None:
+    rows, cols = image.shape[:2]
+    for dr, dc in offsets:
+        r, c = row + dr, col + dc
+        if 0 <= r < rows and 0 <= c < cols:
+            image[r, c] = rgb
+
+
+def _ring(radius: int) -> list[tuple[int, int]]:
+    return [
+        (dr, dc)
+        for dr in range(-radius - 1, radius + 2)
+        for dc in range(-radius - 1, radius + 2)
+        if abs(np.hypot(dr, dc) - radius) < 0.75
+    ]
+
+
+def heat_map(
+    n: ArrayLike,
+    alpha: ArrayLike,
+    H: CostGrid,
+    *,
+    z_star: ArrayLike | None = None,
+    alternatives: Sequence[ArrayLike] = (),
+    current: ArrayLike | None = None,
+    cell_px: int = 6,
+    scale: CostScale | None = None,
+) -> HeatMap:
+    """Render ``H[i][j]`` at (n[i], alpha[j]); None/NaN/inf entries are infeasible."""
+    if not 2 <= cell_px <= 64:
+        raise ValueError(f"cell_px must be in [2, 64], got {cell_px}")
+    n_arr, a_arr = np.asarray(n, dtype=float), np.asarray(alpha, dtype=float)
+    H_arr = cost_array(H)
+    if H_arr.shape != (len(n_arr), len(a_arr)):
+        raise ValueError(f"H must be {len(n_arr)} x {len(a_arr)}, got {H_arr.shape}")
+    scale = scale if scale is not None else CostScale.fit(H_arr)
+    colors, feasible = scale.colors(H_arr)
+    # Cells: row index counts alpha downwards from the top, column index counts n.
+    cells = np.flip(np.transpose(colors, (1, 0, 2)), axis=0)
+    body = np.repeat(np.repeat(cells, cell_px, axis=0), cell_px, axis=1)
+    hatch_cells = np.flip(~feasible.T, axis=0)
+    hatch = np.repeat(np.repeat(hatch_cells, cell_px, axis=0), cell_px, axis=1)
+    rr, cc = np.indices(hatch.shape)
+    body[hatch & ((rr + cc) % 4 == 0)] = _HATCH_RGB
+    rows = body.shape[0]
+    bar = np.repeat(ramp(np.linspace(1.0, 0.0, rows))[:, None, :], _BAR_PX, axis=1)
+    image = np.concatenate((body, np.zeros((rows, _GAP_PX, 3), np.uint8), bar), axis=1)
+    out = HeatMap(image, feasible, scale, n_arr, a_arr, cell_px)
+    for z_alt in alternatives:
+        r, c = out.pixel_of(z_alt)
+        _paint(image, r, c, [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)], OPTIMUM_RGB)
+    if z_star is not None:
+        r, c = out.pixel_of(z_star)
+        _paint(image, r, c, _ring(max(cell_px // 2 + 1, 3)), OPTIMUM_RGB)
+    if current is not None:
+        r, c = out.pixel_of(current)
+        arm = max(cell_px // 2 + 1, 3)
+        _paint(
+            image, r, c, [(d, 0) for d in range(-arm, arm + 1)] + [(0, d) for d in range(-arm, arm + 1)], CURRENT_RGB
+        )
+    return out

@@ -1,0 +1,96 @@
+"""Who may do what on the dashboard, decided on the server for each websocket connection.
+
+Contract of :func:`role_of`. The front door (app/api) authenticates the browser and proxies its
+websocket to viser on 127.0.0.1; on that proxied upgrade request it sets the header
+``X-NeedleGuide-Role: trainee|supervisor|observer`` (and must drop any such header or ``role`` query
+parameter the browser sent). :func:`role_of` reads, in order, that header, then a ``role`` query
+parameter of the websocket URL (for local development without the front door), and defaults to
+``observer`` when neither is present or the value is not a known role. The role is read once, when the
+connection opens, and is fixed for the life of the connection. The dashboard itself binds only to
+127.0.0.1; it trusts the front door, not the browser.
+
+Permissions are data (:data:`PERMISSIONS`): trainee drives (guidance on/off, accept, reset); the
+supervisor also sets gains and changes the scenario; the observer sees everything and changes nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from enum import StrEnum
+from typing import Any, Literal
+from urllib.parse import parse_qs, urlsplit
+
+from app.dashboard.errors import PermissionRefused
+
+__all__ = [
+    "PERMISSIONS",
+    "ROLE_HEADER",
+    "ROLE_QUERY",
+    "Action",
+    "Role",
+    "check_permission",
+    "role_from_request",
+    "role_of",
+]
+
+ROLE_HEADER = "X-NeedleGuide-Role"
+ROLE_QUERY = "role"
+
+Action = Literal["accept_grasp", "guidance_enable", "reset", "set_gains", "set_scenario"]
+
+
+class Role(StrEnum):
+    TRAINEE = "trainee"
+    SUPERVISOR = "supervisor"
+    OBSERVER = "observer"
+
+
+PERMISSIONS: Mapping[Role, frozenset[Action]] = {
+    Role.TRAINEE: frozenset({"accept_grasp", "guidance_enable", "reset"}),
+    Role.SUPERVISOR: frozenset({"accept_grasp", "guidance_enable", "reset", "set_gains", "set_scenario"}),
+    Role.OBSERVER: frozenset(),
+}
+
+
+def _parse(value: str | None) -> Role | None:
+    if value is None:
+        return None
+    try:
+        return Role(value.strip().lower())
+    except ValueError:
+        return None
+
+
+def role_from_request(headers: Mapping[str, str] | Any, path: str) -> Role:
+    """The role of an upgrade request (its headers and its path with the query string)."""
+    header = headers.get(ROLE_HEADER) if headers is not None else None
+    from_header = _parse(header)
+    if header is not None:  # a header that is present but unknown does not fall through to the query
+        return from_header or Role.OBSERVER
+    values = parse_qs(urlsplit(path).query).get(ROLE_QUERY, [])
+    return _parse(values[-1] if values else None) or Role.OBSERVER
+
+
+def role_of(client: Any) -> Role:
+    """The role of a viser ``ClientHandle``: see the module docstring for the contract.
+
+    viser 1.1.1 exposes no request on a ``ClientHandle``; the upgrade request is read from the server's
+    live websocket connection for ``client.client_id`` (``websockets``' ``ServerConnection.request``).
+    Anything missing means observer.
+    """
+    try:
+        server = client._viser_server
+        connection = server._websock_server._live_connections.get(client.client_id)
+        request = connection.request
+    except AttributeError:
+        return Role.OBSERVER
+    if request is None:
+        return Role.OBSERVER
+    return role_from_request(request.headers, request.path)
+
+
+def check_permission(role: Role, action: Action) -> None:
+    """Raise :class:`PermissionRefused` unless ``role`` may do ``action``."""
+    if action not in PERMISSIONS[role]:
+        allowed = sorted(r.value for r, actions in PERMISSIONS.items() if action in actions)
+        raise PermissionRefused(f"a {role.value} may not {action.replace('_', ' ')}; allowed for: {', '.join(allowed)}")

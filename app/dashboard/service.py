@@ -1,0 +1,352 @@
+"""The dashboard service: a viser server on 127.0.0.1 showing the live system, with per-role controls.
+
+Zenoh callbacks only store the newest message of each key (:class:`~app.bus.session.Latest`); a tick
+thread paced at ``rate_hz`` (60 Hz by default, >= 30 Hz required) reads them and updates the shared
+scene (:class:`~app.dashboard.painter.ScenePainter`), so a burst of 1 kHz state never reaches viser
+and the scene never waits on the bus. GUI callbacks run on viser's threads and publish commands
+through :class:`~app.dashboard.commands.CommandHandlers` after the role and value checks.
+
+Port: ``NEEDLEGUIDE_DASHBOARD_PORT`` (default 8080), or ``port=`` to :func:`main`. viser moves to the
+next port when one is taken; the dashboard refuses that instead (the front door proxies a fixed port).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import viser
+
+from app.bus.cdr import JOINT_STATE, POSE_STAMPED
+from app.bus.messages import JointStateMsg, PoseMsg
+from app.bus.schemas import Costmap, GraspTaken, GuidanceState, JsonCodec, Optimum, Payload, StitchOutcome
+from app.bus.session import EVENT, Latest, TypedPublisher, declare_latest, declare_publisher
+from app.dashboard.commands import CommandHandlers
+from app.dashboard.errors import DashboardError
+from app.dashboard.force import force_arrow
+from app.dashboard.heatmap import heat_map
+from app.dashboard.instrument import InstrumentGeometry, instrument_geometry
+from app.dashboard.painter import ScenePainter
+from app.dashboard.panel import ClientPanel
+from app.dashboard.roles import Role, role_of
+from app.grasp.problem import GraspProblem
+from app.kinematics.se3 import transform_inverse
+from app.models.registry import list_scenarios
+from app.services.runtime import ServiceContext, pace, run_service
+from app.services.settings import Settings
+from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
+
+__all__ = ["DEFAULT_PORT", "DEFAULT_RATE_HZ", "Dashboard", "TickStats", "dashboard_port", "main"]
+
+DEFAULT_PORT = 8080
+PORT_ENV = "NEEDLEGUIDE_DASHBOARD_PORT"
+DEFAULT_RATE_HZ = 60.0  # scene updates per second (the issue asks for >= 30 with five viewers)
+HEATMAP_PERIOD_S = 0.2  # the 2-D map is re-encoded as an image at most 5 times a second
+_COMMANDS = ("accept_grasp", "gains", "guidance_enable", "reset", "scenario")
+
+
+def dashboard_port(environ: dict[str, str] | None = None) -> int:
+    """The port from ``NEEDLEGUIDE_DASHBOARD_PORT`` (1-65535), else 8080."""
+    text = (os.environ if environ is None else environ).get(PORT_ENV)
+    if text is None:
+        return DEFAULT_PORT
+    try:
+        port = int(text)
+    except ValueError as exc:
+        raise DashboardError(f"{PORT_ENV} must be an integer port 1-65535, got {text!r}") from exc
+    if not 1 <= port <= 65535:
+        raise DashboardError(f"{PORT_ENV} must be in 1-65535, got {port}")
+    return port
+
+
+@dataclass
+class TickStats:
+    ticks: int = 0
+    started_s: float = field(default_factory=time.monotonic)
+    last_tick_s: float = 0.0  # duration of the last tick [s]
+    max_tick_s: float = 0.0
+
+    def rate_hz(self) -> float:
+        elapsed = time.monotonic() - self.started_s
+        return self.ticks / elapsed if elapsed > 0 else 0.0
+
+
+class Dashboard:
+    """The viser server, its scene, its per-client panels and the bus subscriptions of one process."""
+
+    def __init__(self, ctx: ServiceContext, *, port: int, rate_hz: float = DEFAULT_RATE_HZ) -> None:
+        if not 30.0 <= rate_hz <= 240.0:
+            raise DashboardError(f"rate_hz must be in [30, 240], got {rate_hz}")
+        self.ctx = ctx
+        self.period_s = 1.0 / rate_hz
+        self.stats = TickStats()
+        self.scenarios = tuple(s.name for s in list_scenarios())
+        self.problem = GraspProblem.from_name(ctx.settings.scenario)
+        self._pending_scenario: str | None = None
+        robot, app = ctx.keys.robot, ctx.keys.app
+        c = ctx.counters
+        self.psm_js: Latest[JointStateMsg] = declare_latest(ctx.session, robot.psm_measured_js, JOINT_STATE, counters=c)
+        self.jaw_js: Latest[JointStateMsg] = declare_latest(
+            ctx.session, robot.psm_jaw_measured_js, JOINT_STATE, counters=c
+        )
+        self.needle_cp: Latest[PoseMsg] = declare_latest(
+            ctx.session, robot.needle_measured_cp, POSE_STAMPED, counters=c
+        )
+        self.optimum: Latest[Optimum] = declare_latest(
+            ctx.session, app.optimiser_optimum, JsonCodec(Optimum), counters=c
+        )
+        self.costmap: Latest[Costmap] = declare_latest(
+            ctx.session, app.optimiser_costmap, JsonCodec(Costmap), counters=c
+        )
+        self.guidance: Latest[GuidanceState] = declare_latest(
+            ctx.session, app.guidance_state, JsonCodec(GuidanceState), counters=c
+        )
+        self.taken: Latest[GraspTaken] = declare_latest(ctx.session, app.grasp_taken, JsonCodec(GraspTaken), counters=c)
+        self.outcome: Latest[StitchOutcome] = declare_latest(
+            ctx.session, app.stitch_outcome, JsonCodec(StitchOutcome), counters=c
+        )
+        self._latests: list[Latest[Any]] = [
+            self.psm_js,
+            self.jaw_js,
+            self.needle_cp,
+            self.optimum,
+            self.costmap,
+            self.guidance,
+            self.taken,
+            self.outcome,
+        ]
+        self._publishers: dict[str, TypedPublisher[Payload]] = {
+            name: declare_publisher(ctx.session, app.command(name), JsonCodec(Payload), qos=EVENT)  # type: ignore[arg-type]
+            for name in _COMMANDS
+        }
+        self.handlers = CommandHandlers(
+            publish=self._publish,
+            limits=EPISODE_SAFETY,
+            dt_s=1.0 / ctx.settings.guidance_rate_hz,
+            scenarios=self.scenarios,
+            gains=EPISODE_GAINS,
+        )
+        self.server = viser.ViserServer(host="127.0.0.1", port=port, label="NeedleGuide", verbose=False)
+        if self.server.get_port() != port:
+            bound = self.server.get_port()
+            self.server.stop()
+            raise DashboardError(f"port {port} is taken (viser would have moved to {bound}); set {PORT_ENV}")
+        self.port = port
+        self.roles: dict[int, Role] = {}
+        self.panels: dict[int, ClientPanel] = {}
+        self._panels_lock = threading.Lock()
+        self.painter = ScenePainter(self.server.scene)
+        self.painter.draw_scenario(self.problem)
+        self.heatmap_image = self.server.gui.add_image(
+            np.zeros((8, 8, 3), np.uint8),
+            label="Cost map: n across, alpha up (ring z*, squares alternatives, cross you)",
+        )
+        self.legend = self.server.gui.add_markdown("waiting for the cost map")
+        self.grasp_status = self.server.gui.add_markdown("")
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+        self._seen: dict[int, float] = {}
+        self.instrument: InstrumentGeometry | None = None
+        self.current_z: np.ndarray | None = None
+        self._heatmap_due = 0.0
+        self._heatmap_inputs: tuple[Any, ...] = ()
+
+    # ------------------------------------------------------------------ bus out
+    def _publish(self, name: str, payload: Payload) -> None:
+        self._publishers[name].put(payload)
+        if name == "scenario":
+            self._pending_scenario = getattr(payload, "name", None)
+
+    # ------------------------------------------------------------------ clients
+    def _role_for(self, client_id: int | None) -> Role:
+        return self.roles.get(client_id, Role.OBSERVER) if client_id is not None else Role.OBSERVER
+
+    def _on_connect(self, client: Any) -> None:
+        try:
+            self._add_panel(client)
+        except Exception:  # viser would only print it; a client without a panel must show up in the log
+            self.ctx.log.exception("building the panel of client %s failed", getattr(client, "client_id", "?"))
+
+    def _add_panel(self, client: Any) -> None:
+        role = role_of(client)
+        self.roles[client.client_id] = role
+        panel = ClientPanel(
+            client,
+            role,
+            self.handlers,
+            scenarios=self.scenarios,
+            scenario=self.problem.scenario.name,
+            role_for_client=self._role_for,
+        )
+        with self._panels_lock:
+            self.panels[client.client_id] = panel
+        self.ctx.log.info("client %d connected as %s", client.client_id, role.value)
+
+    def _on_disconnect(self, client: Any) -> None:
+        with self._panels_lock:
+            self.panels.pop(client.client_id, None)
+        self.roles.pop(client.client_id, None)
+
+    # ------------------------------------------------------------------ tick
+    def _fresh(self, latest: Latest[Any]) -> Any:
+        """The newest message if it arrived since the last tick, else None."""
+        received = latest.get()
+        if received is None or self._seen.get(id(latest)) == received.arrival_s:
+            return None
+        self._seen[id(latest)] = received.arrival_s
+        return received.message
+
+    def _reload_scenario(self, name: str) -> None:
+        self.problem = GraspProblem.from_name(name)
+        self._seen.clear()
+        self.painter.draw_scenario(self.problem)
+
+    def tick(self) -> None:
+        start = time.perf_counter()
+        if self._pending_scenario is not None and self._pending_scenario != self.problem.scenario.name:
+            name, self._pending_scenario = self._pending_scenario, None
+            self._reload_scenario(name)
+        with self.server.atomic():
+            self._update_scene()
+        self._update_heatmap()
+        elapsed = time.perf_counter() - start
+        self.stats.ticks += 1
+        self.stats.last_tick_s = elapsed
+        self.stats.max_tick_s = max(self.stats.max_tick_s, elapsed)
+
+    def _T_world_needle(self) -> np.ndarray:
+        received = self.needle_cp.get()
+        if received is None:
+            return np.asarray(self.problem.stitch.T_world_needle(0.0))
+        return received.message.to_transform()
+
+    def _update_scene(self) -> None:
+        problem = self.problem
+        needle = self._fresh(self.needle_cp)
+        if needle is not None:
+            self.painter.update_needle(needle.to_transform())
+        js, jaw = self._fresh(self.psm_js), self._fresh(self.jaw_js)
+        if js is not None or jaw is not None:
+            latest_js, latest_jaw = self.psm_js.get(), self.jaw_js.get()
+            if latest_js is not None and latest_js.message.position.size == 6:
+                jaw_rad = (
+                    float(latest_jaw.message.position[0]) if latest_jaw and latest_jaw.message.position.size else 0.0
+                )
+                self.instrument = instrument_geometry(
+                    problem.kin, latest_js.message.position, jaw_rad=jaw_rad, T_world_base=problem.stitch.T_world_base
+                )
+                self.painter.update_instrument(self.instrument)
+                T_needle_tip = transform_inverse(self._T_world_needle()) @ self.instrument.T_world_tip
+                self.current_z = problem.manifold.project(T_needle_tip).z
+        optimum = self._fresh(self.optimum)
+        if optimum is not None:
+            self.painter.update_optimum(optimum, problem)
+        costmap = self._fresh(self.costmap)
+        if costmap is not None:
+            self.painter.update_costmap(costmap, problem)
+        state = self._fresh(self.guidance)
+        if state is not None:
+            self._update_guidance(state)
+        taken = self._fresh(self.taken)
+        if taken is not None:
+            verdict = "accepted" if taken.accepted else "refused"
+            self.grasp_status.content = f"**Grasp {verdict}** at z = [{taken.z[0]:.3f}, {taken.z[1]:.3f}]" + (
+                f": {taken.message}" if taken.message else ""
+            )
+        outcome = self._fresh(self.outcome)
+        if outcome is not None:
+            self.grasp_status.content += f"  \nStitch: {'success' if outcome.success else outcome.reason}"
+
+    def _update_guidance(self, state: GuidanceState) -> None:
+        with self._panels_lock:
+            panels = list(self.panels.values())
+        for panel in panels:
+            panel.sync_guidance(state.enabled)
+        if self.instrument is None or not state.enabled:
+            self.painter.update_force(None)
+            return
+        self.painter.update_force(
+            force_arrow(
+                state.wrench,
+                tool_world=self.instrument.T_world_tip[:3, 3],
+                R_world_psmbase=self.problem.stitch.T_world_base[:3, :3],
+                force_cap_N=state.force_cap_N,
+            )
+        )
+
+    def _update_heatmap(self) -> None:
+        now = time.monotonic()
+        received = self.costmap.get()
+        if received is None or now < self._heatmap_due:
+            return
+        optimum = self.optimum.get()
+        current = None if self.current_z is None else tuple(np.round(self.current_z, 3))
+        inputs = (received.arrival_s, None if optimum is None else optimum.arrival_s, current)
+        if inputs == self._heatmap_inputs:
+            return
+        self._heatmap_inputs, self._heatmap_due = inputs, now + HEATMAP_PERIOD_S
+        m, o = received.message, None if optimum is None else optimum.message
+        image = heat_map(
+            m.n,
+            m.alpha,
+            m.H,
+            z_star=o.z_star if o is not None else None,
+            alternatives=[a.z for a in o.alternatives] if o is not None else (),
+            current=self.current_z,
+        )
+        self.heatmap_image.image = image.image
+        legend = " ".join(f"<span style='color:rgb{rgb}'>&#9632;</span> {h:.3g}" for h, rgb in image.scale.legend(5))
+        self.legend.content = (
+            f"H (eq. 8), low to high: {legend} &nbsp; <span style='color:rgb(215,38,38)'>&#9632;</span> infeasible"
+        )
+
+    def run(self) -> None:
+        deadline = time.monotonic() + self.period_s
+        self.stats = TickStats()
+        while not self.ctx.stop.is_set():
+            try:
+                self.tick()
+            except Exception:  # a bad message must not stop the scene
+                self.ctx.log.exception("scene tick failed")
+            deadline = pace(self.period_s, deadline)  # sleeps to deadline, returns the next one
+
+    def close(self) -> None:
+        for latest in self._latests:
+            latest.close()
+        for publisher in self._publishers.values():
+            publisher.close()
+        self.server.stop()
+
+
+def _body(ctx: ServiceContext, *, port: int, rate_hz: float, on_ready: Callable[[Dashboard], None] | None) -> None:
+    dashboard = Dashboard(ctx, port=port, rate_hz=rate_hz)
+    ctx.on_close(dashboard.close)
+    ctx.log.info("dashboard on http://127.0.0.1:%d/", port)
+    if on_ready is not None:
+        on_ready(dashboard)
+    dashboard.run()
+
+
+def main(
+    settings: Settings | None = None,
+    *,
+    port: int | None = None,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    on_ready: Callable[[Dashboard], None] | None = None,
+) -> int:
+    """Run the dashboard service until SIGINT/SIGTERM (or ``ctx.stop``); ``on_ready`` gets the Dashboard."""
+    chosen = dashboard_port() if port is None else port
+    return run_service(
+        "dashboard",
+        settings or Settings(),
+        lambda ctx: _body(ctx, port=chosen, rate_hz=rate_hz, on_ready=on_ready),
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

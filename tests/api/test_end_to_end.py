@@ -1,0 +1,148 @@
+"""The front door on the real headless system: gains set through the API reach the guidance, and a grasp
+accepted through the API (after the simulated hand was driven over the bus) is recorded with its stitch."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import queue
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec, Optimum, SimHand
+from app.bus.session import get_config
+from app.services.harness import HeadlessSystem
+from app.services.settings import Settings
+from tests.api.conftest import FrontDoor, api_settings, serve
+
+# Translational K_p lowered from Table I's 100 N/m; rotational axes as the guidance service's defaults.
+GAINS = {
+    "mass": [1.5, 1.5, 1.5, 0.002, 0.002, 0.002],
+    "stiffness": [80.0, 80.0, 80.0, 1.0, 1.0, 1.0],
+    "damping": [20.0, 20.0, 20.0, 0.07, 0.07, 0.07],
+}
+
+
+@pytest.fixture(scope="module")
+def system() -> Iterator[HeadlessSystem]:
+    # 20 periods of watchdog slack: the loaded 2-core machine, as in tests/services/test_end_to_end.py.
+    with HeadlessSystem(Settings(scenario="sh26-port", stale_periods=20)) as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def live(system: HeadlessSystem, tmp_path_factory: pytest.TempPathFactory) -> Iterator[FrontDoor]:
+    with serve(system.settings, api_settings(Path(tmp_path_factory.mktemp("live")))) as door:
+        yield door
+
+
+MAX_ACCEPTS = 3
+
+
+def _settle(system: HeadlessSystem, timeout_s: float) -> None:
+    """Wait until the MTM is within 3 mm and 0.05 rad of its target or has stopped moving (as examples/01),
+    re-enabling the guidance after a watchdog fault (the loaded CI machine trips its 20-period limit)."""
+    from app.bus.session import declare_subscriber
+
+    keys, states = system.keys.app, queue.Queue[GuidanceState]()
+    enable = JsonCodec(GuidanceEnable)
+    with declare_subscriber(
+        system.session,
+        keys.guidance_state,
+        JsonCodec(GuidanceState),
+        lambda r: states.put(r.message),
+        counters=system.counters,
+    ):
+        distances: list[float] = []
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            state = states.get(timeout=5.0)
+            if not state.enabled or state.distance_m is None:
+                system.publish(keys.command("guidance_enable"), enable, GuidanceEnable(stamp=time.time(), enabled=True))
+                while not states.empty():
+                    states.get_nowait()
+                continue
+            distances.append(state.distance_m)
+            close = state.distance_m < 3e-3 and (state.orientation_error_rad or 0.0) < 0.05
+            stopped = len(distances) > 1000 and max(distances[-500:]) - min(distances[-500:]) < 1e-4
+            if close or stopped:
+                return
+    raise AssertionError(f"the hand did not settle within {timeout_s} s")
+
+
+def _wait_state(door: FrontDoor, ready: str, timeout_s: float = 30.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    with door.client("observer") as observer:
+        while time.monotonic() < deadline:
+            state = observer.get("/api/v1/state").json()
+            if ready == "optimum" and state["optimum"] and state["optimum"]["message"]["feasible"]:
+                return state
+            time.sleep(0.1)
+    raise AssertionError(f"no {ready} in /api/v1/state within {timeout_s} s")
+
+
+def test_gains_set_through_the_api_are_in_force(system: HeadlessSystem, live: FrontDoor) -> None:
+    with live.client("supervisor") as supervisor, live.client("trainee") as trainee:
+        before = supervisor.get("/api/v1/gains")
+        assert before.status_code == 200 and before.json()["locked"] is True
+        changed = supervisor.put("/api/v1/gains", json=GAINS)
+        assert changed.status_code == 200, changed.text
+        assert changed.json()["confirmed"] is True
+        assert trainee.put("/api/v1/gains", json=GAINS).status_code == 403  # locked
+        assert supervisor.put("/api/v1/gains/lock", json={"locked": False}).json() == {"locked": False}
+        assert trainee.put("/api/v1/gains", json=GAINS).status_code == 200
+        supervisor.put("/api/v1/gains/lock", json={"locked": True})
+    in_force = get_config(system.session, system.keys.app, "guidance").values
+    for name, values in GAINS.items():
+        np.testing.assert_allclose(in_force[name], values)  # type: ignore[arg-type]
+    omega = changed.json()["natural_frequency_rad_s"][0]
+    assert omega == pytest.approx(np.sqrt(80.0 / 1.5))
+
+
+def test_a_grasp_accepted_through_the_api_is_recorded(system: HeadlessSystem, live: FrontDoor) -> None:
+    state = _wait_state(live, "optimum")
+    assert all(state["services"][s] for s in ("sim", "optimiser", "guidance", "grasp", "api"))
+    optimum = Optimum.model_validate_json(json.dumps(state["optimum"]["message"]))
+    assert optimum.z_star is not None
+    with live.client("trainee") as trainee:
+        attempt = trainee.post("/api/v1/sessions/attempts", json={}).json()
+        # The trainee's hand (the simulated operator) reaches for z*, pulled by the guidance; the jaws close
+        # once it has settled, and again after more settling if the grasp service refused (it says how far off).
+        keys = system.keys.app
+        system.publish(keys.sim_hand, JsonCodec(SimHand), SimHand(stamp=time.time(), z=optimum.z_star))
+        for _ in range(MAX_ACCEPTS):
+            _settle(system, timeout_s=20.0)
+            result = trainee.post("/api/v1/grasp/accept", params={"wait_stitch": "true"})
+            assert result.status_code == 200, result.text
+            body = result.json()
+            if body["grasp"]["accepted"]:
+                break
+        record = trainee.get(f"/api/v1/sessions/attempts/{attempt['id']}").json()
+        exported = trainee.get("/api/v1/sessions/export.csv", params={"trainee": "trainee"}).text
+        # A bounded load loop on the state endpoint, with the whole system running (reported as a figure).
+        latencies = []
+        for _ in range(200):
+            start = time.perf_counter()
+            assert trainee.get("/api/v1/state").status_code == 200
+            latencies.append(time.perf_counter() - start)
+    grasp, stitch = body["grasp"], body["stitch"]
+    assert body["attempt_id"] == attempt["id"]
+    assert grasp["accepted"], grasp["message"]
+    assert stitch is not None and stitch["success"]
+    assert record["status"] == "completed" and record["trainee"] == "trainee"
+    assert record["cost_ratio"] == pytest.approx(grasp["H"] / optimum.H, rel=1e-9)
+    assert record["time_to_grasp_s"] > 0.5
+    assert record["position_residual_mm"] == pytest.approx(grasp["position_residual_mm"])
+    assert record["peak_tracking_error_m"] == pytest.approx(stitch["max_tracking_error_m"])
+    assert record["joint_limit_hit"] is stitch["joint_limit_hit"]
+    assert record["gains"] is not None and record["gains"]["stiffness"][0] == 80.0
+    rows = list(csv.DictReader(io.StringIO(exported)))
+    assert rows[-1]["id"] == str(attempt["id"]) and rows[-1]["status"] == "completed"
+    p50, p99 = np.percentile(latencies, [50, 99])
+    print(f"GET /api/v1/state with the system running: p50 {p50 * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms (200 requests)")
+    assert p99 < 0.5

@@ -1,0 +1,108 @@
+"""Training records: written as an attempt progresses, exported as CSV, and kept across a restart."""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from app.api.attempts import UNASSIGNED, AttemptTracker
+from app.api.records import ATTEMPT_FIELDS, RecordsDB
+from app.bus.schemas import Branch, GraspTaken, Optimum, StitchOutcome
+from app.services.settings import Settings
+from tests.api.conftest import api_settings, serve
+
+BRANCH = Branch(jaw_flipped=False, roll_turns=0)
+OPTIMUM = Optimum(stamp=1.0, feasible=True, z_star=(0.6, 0.2), H=4.0, branch=BRANCH)
+
+
+def _taken(*, accepted: bool, stamp: float, H: float | None = 5.0, message: str | None = None) -> GraspTaken:
+    return GraspTaken(
+        stamp=stamp,
+        z=(0.62, 0.25),
+        branch=BRANCH,
+        H=H,
+        distance_m=0.0012,
+        accepted=accepted,
+        position_residual_mm=0.4,
+        angle_residual_deg=1.5,
+        message=message,
+    )
+
+
+@pytest.fixture
+def db(tmp_path: Path) -> Iterator[RecordsDB]:
+    records = RecordsDB(tmp_path / "records.sqlite3")
+    yield records
+    records.close()
+
+
+def test_an_attempt_is_written_at_each_event(db: RecordsDB) -> None:
+    tracker = AttemptTracker(db, scenario=lambda: "sh26-port", optimum=lambda: OPTIMUM)
+    tracker.note_gains([1.5] * 6, [100.0] * 6, [20.0] * 6)
+    started = tracker.ensure("alice")
+    assert db.get(started.id).status == "open" and started.gains is not None
+    tracker.on_taken(_taken(accepted=False, stamp=started.started_at + 3.0, message="=4.1 mm off; come closer"))
+    tracker.on_taken(_taken(accepted=True, stamp=started.started_at + 7.5))
+    grasped = db.get(started.id)
+    assert grasped.status == "grasped" and grasped.refusals == 1
+    assert grasped.time_to_grasp_s == pytest.approx(7.5, abs=1e-6)
+    assert grasped.cost_ratio == pytest.approx(5.0 / 4.0)
+    assert (grasped.z_star_n, grasped.z_star_alpha_rad) == (0.6, 0.2)
+    tracker.on_outcome(
+        StitchOutcome(
+            stamp=started.started_at + 9.0,
+            success=True,
+            z=(0.62, 0.25),
+            max_tracking_error_m=0.0021,
+            max_orientation_error_rad=0.03,
+            joint_limit_hit=False,
+        )
+    )
+    done = db.get(started.id)
+    assert done.status == "completed" and done.stitch_success is True and done.joint_limit_hit is False
+    assert done.peak_tracking_error_m == pytest.approx(0.0021)
+    # The next action starts a new attempt; a grasp heard only on the bus gets an unassigned one.
+    tracker.on_taken(_taken(accepted=True, stamp=time.time()))
+    latest = db.attempts(limit=1)[0]
+    assert latest.trainee == UNASSIGNED and latest.status == "grasped"
+
+    rows = list(csv.DictReader(io.StringIO(db.csv())))
+    assert [r["id"] for r in rows] == [str(started.id), str(latest.id)]
+    assert tuple(rows[0]) == ATTEMPT_FIELDS
+    assert rows[0]["cost_ratio"] == "1.25" and rows[0]["trainee"] == "alice"
+    assert rows[0]["last_refusal"].startswith("'=")  # a spreadsheet does not run it as a formula
+
+
+def test_a_new_attempt_abandons_the_unfinished_one(db: RecordsDB) -> None:
+    first = db.start(trainee="bob", scenario="paper-exp1", gains=None)
+    second = db.start(trainee="bob", scenario="paper-exp1", gains=None)
+    assert db.get(first.id).status == "abandoned" and db.current() == db.get(second.id)
+    summary = db.summaries()
+    assert [(s.trainee, s.attempts) for s in summary] == [("bob", 2)]
+
+
+def test_records_survive_a_restart_and_the_unfinished_attempt_is_interrupted(bus_endpoint: str, tmp_path: Path) -> None:
+    api = api_settings(tmp_path)
+    settings = Settings(connect=bus_endpoint)
+    with serve(settings, api) as door, door.client("trainee") as trainee:
+        created = trainee.post("/api/v1/sessions/attempts", json={})
+        assert created.status_code == 201
+        attempt_id = created.json()["id"]
+        assert trainee.get(f"/api/v1/sessions/attempts/{attempt_id}").json()["status"] == "open"
+    # The front door went away mid-attempt; a new one on the same database finds it unfinished.
+    with serve(settings, api) as door, door.client("supervisor") as supervisor:
+        record = supervisor.get(f"/api/v1/sessions/attempts/{attempt_id}").json()
+        mine = supervisor.get("/api/v1/sessions/attempts", params={"trainee": "trainee"}).json()
+        exported = supervisor.get("/api/v1/sessions/export.csv")
+        assert supervisor.post(f"/api/v1/sessions/attempts/{attempt_id}/end", json={}).status_code == 409
+        assert supervisor.get("/api/v1/sessions/attempts/999").status_code == 404
+    assert record["status"] == "interrupted" and record["ended_at"] >= record["started_at"]
+    assert [r["id"] for r in mine] == [attempt_id]
+    assert exported.headers["content-type"].startswith("text/csv")
+    rows = list(csv.DictReader(io.StringIO(exported.text)))
+    assert rows[-1]["id"] == str(attempt_id) and rows[-1]["status"] == "interrupted"

@@ -1,0 +1,157 @@
+"""The dashboard service against a real Zenoh router and real viser, driven by raw websocket clients."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import urllib.request
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.bus.cdr import JOINT_STATE
+from app.bus.messages import JointStateMsg, Stamp
+from app.bus.schemas import Gains, JsonCodec
+from app.bus.session import STATE, declare_publisher, declare_subscriber, free_tcp_port
+from app.dashboard.roles import ROLE_HEADER, Role
+from app.dashboard.service import Dashboard, main
+from app.grasp import GraspProblem
+from app.services.harness import HeadlessSystem
+from app.services.settings import Settings
+from tests.dashboard.wsclient import RawClient
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float = 10.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.01)
+
+
+@pytest.fixture(scope="module")
+def live() -> Iterator[tuple[HeadlessSystem, Dashboard]]:
+    """A router with no other service, and the dashboard in this process (to read its server-side state)."""
+    with HeadlessSystem(Settings(scenario="sh26-port", stale_periods=20), services=()) as system:
+        ready: list[Dashboard] = []
+        port = free_tcp_port()
+        thread = threading.Thread(
+            target=main, args=(system.settings,), kwargs={"port": port, "on_ready": ready.append}, daemon=True
+        )
+        thread.start()
+        system.wait_alive(["dashboard"], timeout_s=30.0)  # the liveliness token needleguide/alive/dashboard
+        wait_until(lambda: bool(ready), 30.0, "dashboard ready")
+        yield system, ready[0]
+        ready[0].ctx.stop.set()
+        thread.join(timeout=10.0)
+        assert not thread.is_alive()
+
+
+def test_page_is_served_on_loopback(live: tuple[HeadlessSystem, Dashboard]) -> None:
+    _, dash = live
+    with urllib.request.urlopen(f"http://127.0.0.1:{dash.port}/", timeout=5) as response:
+        body = response.read().decode()
+        assert response.status == 200 and "text/html" in response.headers["Content-Type"]
+    assert "<html" in body.lower()
+    assert dash.server.get_host() == "127.0.0.1"
+
+
+def test_tool_frame_follows_psm_state_on_the_bus(live: tuple[HeadlessSystem, Dashboard]) -> None:
+    system, dash = live
+    problem = GraspProblem.from_name("sh26-port")
+    q = np.array([0.2, -0.1, 0.12, 0.3, 0.2, -0.1])
+    expected = problem.stitch.T_world_base @ problem.kin.fk(q)
+    with declare_publisher(system.session, system.keys.robot.psm_measured_js, JOINT_STATE, qos=STATE) as pub:
+        assert pub.wait_for_subscribers(5.0)
+        frame = dash.painter.handles["/psm/tool_frame"]
+
+        def arrived() -> bool:
+            pub.put(JointStateMsg(stamp=Stamp.now(), name=problem.kin.names, position=q))
+            return bool(np.allclose(frame.position, expected[:3, 3], atol=1e-6))
+
+        wait_until(arrived, 10.0, "tool frame at FK(q)")
+    assert "/psm/shaft" in dash.painter.handles and "/psm/jaws" in dash.painter.handles
+    assert dash.current_z is not None  # the tool projected onto the needle's manifold for the heat map
+
+
+def _panel(dash: Dashboard, role: Role, before: set[int]) -> Any:
+    wait_until(lambda: any(cid not in before and p.role is role for cid, p in dash.panels.items()), 10.0, "panel")
+    return next(p for cid, p in dash.panels.items() if cid not in before and p.role is role)
+
+
+class GainsWatch:
+    def __init__(self, system: HeadlessSystem) -> None:
+        self.got: list[Gains] = []
+        self.sub = declare_subscriber(
+            system.session,
+            system.keys.app.command("gains"),
+            JsonCodec(Gains),
+            lambda r: self.got.append(r.message),
+            counters=system.counters,
+        )
+
+
+def test_observer_cannot_change_a_gain(live: tuple[HeadlessSystem, Dashboard]) -> None:
+    system, dash = live
+    watch = GainsWatch(system)
+    before = set(dash.panels)
+    with RawClient(dash.port, headers={ROLE_HEADER: "observer"}, query="?role=supervisor") as client:
+        panel = _panel(dash, Role.OBSERVER, before)
+        kp = panel.inputs["Kp_trans"]
+        original = kp.value
+        client.gui_update(kp._impl.uuid, value=50.0)  # the page shows it disabled; a raw client sends anyway
+        client.gui_update(panel.inputs["apply_gains"]._impl.uuid, value=True)
+        client.gui_update(panel.inputs["guidance"]._impl.uuid, value=True)
+        wait_until(lambda: panel.refused >= 3, 5.0, "three refusals")
+        assert kp.value == original and panel.inputs["guidance"].value is False  # reverted on the server
+        assert "observer may not" in panel.status.content
+    time.sleep(0.3)  # anything published would have arrived by now (loopback p99 < 1 ms)
+    assert watch.got == []
+    watch.sub.close()
+
+
+def test_supervisor_unstable_gains_refused_stable_gains_sent(live: tuple[HeadlessSystem, Dashboard]) -> None:
+    system, dash = live
+    watch = GainsWatch(system)
+    before = set(dash.panels)
+    with RawClient(dash.port, headers={ROLE_HEADER: "supervisor"}) as client:
+        panel = _panel(dash, Role.SUPERVISOR, before)
+        applied = dict(panel.form_values())
+        client.gui_update(panel.inputs["M_trans"]._impl.uuid, value=0.1)
+        client.gui_update(panel.inputs["Kd_trans"]._impl.uuid, value=900.0)
+        wait_until(lambda: panel.inputs["Kd_trans"].value == 900.0, 5.0, "value stored")
+        assert "Would be refused" in panel.derived.content and "unstable" in panel.derived.content
+        client.gui_update(panel.inputs["apply_gains"]._impl.uuid, value=True)
+        wait_until(lambda: "Refused" in panel.status.content, 5.0, "refusal shown")
+        assert "unstable" in panel.status.content
+        assert panel.form_values() == applied  # the form went back to the gains in force
+        client.gui_update(panel.inputs["Kp_trans"]._impl.uuid, value=math.nan)
+        client.gui_update(panel.inputs["apply_gains"]._impl.uuid, value=True)
+        wait_until(lambda: "finite" in panel.status.content, 5.0, "NaN refused")
+        assert watch.got == []
+        client.gui_update(panel.inputs["Kd_trans"]._impl.uuid, value=12.5)
+        client.gui_update(panel.inputs["apply_gains"]._impl.uuid, value=True)
+        wait_until(lambda: bool(watch.got), 5.0, f"gains on the bus ({panel.status.content})")
+    assert watch.got[0].damping[:3] == (12.5, 12.5, 12.5)
+    watch.sub.close()
+
+
+def test_scene_rate_with_five_viewers(live: tuple[HeadlessSystem, Dashboard]) -> None:
+    _, dash = live
+    clients = [RawClient(dash.port, headers={ROLE_HEADER: "observer"}) for _ in range(5)]
+    try:
+        wait_until(lambda: len(dash.panels) >= 5, 10.0, "five panels")
+        ticks0, t0 = dash.stats.ticks, time.monotonic()
+        time.sleep(2.0)
+        rate = (dash.stats.ticks - ticks0) / (time.monotonic() - t0)
+        print(
+            f"scene rate with {len(dash.panels)} clients: {rate:.1f} Hz, max tick {dash.stats.max_tick_s * 1e3:.1f} ms"
+        )
+        assert rate >= 30.0
+        assert all(c.received > 0 for c in clients)
+    finally:
+        for c in clients:
+            c.close()
