@@ -260,13 +260,25 @@ def _cmd_up(args: argparse.Namespace) -> None:
     from app.services.launcher import Launcher, services_for
 
     settings = _settings(args)
+    services = list(services_for(settings))
+    extra_env: dict[str, str] = {}
+    links: dict[str, str] = {}
     if not args.headless:
-        print("[needleguide] the dashboard and API are not built yet: starting the headless system", file=sys.stderr)
-    launcher = Launcher(settings, services=services_for(settings), listen=args.listen, router=args.router)
+        from app.api.settings import ApiSettings, generate_tokens, sign_in_links
+
+        # The embedded default, as Jupyter does: fresh tokens, one sign-in link per role.
+        api = ApiSettings()
+        tokens = api.tokens or generate_tokens()
+        extra_env["NEEDLEGUIDE_API_TOKENS"] = json.dumps({t: g.model_dump() for t, g in tokens.items()})
+        links = sign_in_links(api.model_copy(update={"tokens": tokens}))
+        services.append("api")
+    launcher = Launcher(settings, services=services, listen=args.listen, router=args.router, extra_env=extra_env)
     launcher.start()
-    print(
-        f"[needleguide] bus: {launcher.connect}  scenario: {settings.scenario}  (Ctrl-C stops everything)", flush=True
-    )
+    print(f"[needleguide] bus: {launcher.connect}  scenario: {settings.scenario}  (Ctrl-C stops all)", flush=True)
+    if links:
+        for role, link in links.items():
+            print(f"[needleguide]   sign in as {role}: {link}", flush=True)
+        print("[needleguide] the 3D dashboard joins once the front door proxies it (not yet)", flush=True)
     launcher.run()
 
 

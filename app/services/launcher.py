@@ -80,6 +80,7 @@ class Launcher:
         router: str | None = None,
         out: TextIO | None = None,
         command: Callable[[str, str], list[str]] = service_command,
+        extra_env: dict[str, str] | None = None,
     ) -> None:
         self.settings = settings
         self.listen = listen
@@ -88,6 +89,7 @@ class Launcher:
         self.services = {name: ManagedService(name) for name in services}
         self.out = out or sys.stdout
         self.command = command
+        self.extra_env = dict(extra_env or {})
         self.stop_event = threading.Event()
         self._router: Any = None
         self._lock = threading.Lock()
@@ -159,7 +161,8 @@ class Launcher:
 
     # ------------------------------------------------------------------ helpers
     def _spawn(self, service: ManagedService) -> None:
-        service.process = subprocess.Popen(self.command(service.name, self.connect), env=_environment(self.settings))
+        env = {**_environment(self.settings), **self.extra_env}
+        service.process = subprocess.Popen(self.command(service.name, self.connect), env=env)
         service.started_at = time.monotonic()
         again = f" (restart #{service.restarts})" if service.restarts else ""
         self._say(f"started {service.name} (pid {service.process.pid}){again}")
