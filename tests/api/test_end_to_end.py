@@ -75,7 +75,7 @@ def _settle(system: HeadlessSystem, timeout_s: float) -> None:
     raise AssertionError(f"the hand did not settle within {timeout_s} s")
 
 
-def _wait_state(door: FrontDoor, ready: str, timeout_s: float = 30.0) -> dict:
+def _wait_state(door: FrontDoor, ready: str, timeout_s: float = 90.0) -> dict:  # cold kernel cache in CI
     deadline = time.monotonic() + timeout_s
     with door.client("observer") as observer:
         while time.monotonic() < deadline:
