@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-__all__ = ["DescriptionError", "InvalidGraspError", "NeedleGuideError", "UnknownNameError"]
+import dataclasses
+import math
+from collections.abc import Collection
+
+__all__ = ["DescriptionError", "InvalidGraspError", "NeedleGuideError", "UnknownNameError", "require_positive_fields"]
 
 
 class NeedleGuideError(Exception):
@@ -34,3 +38,16 @@ class UnknownNameError(NeedleGuideError, KeyError):
 
 class InvalidGraspError(NeedleGuideError, ValueError):
     """A grasp parameter z = [n, alpha] is NaN or outside the manifold's box (eq. 12)."""
+
+
+def require_positive_fields(
+    instance: object, error: type[NeedleGuideError], *, what: str = "", zero_allowed: Collection[str] = ()
+) -> None:
+    """Raise ``error`` naming the first field of a dataclass that is not a finite number > 0
+    (>= 0 for the fields in ``zero_allowed``); used by parameter sets in their ``__post_init__``."""
+    for field in dataclasses.fields(instance):  # type: ignore[arg-type]
+        value = getattr(instance, field.name)
+        finite = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        if not finite or value < 0.0 or (value == 0.0 and field.name not in zero_allowed):
+            allowed = "non-negative" if field.name in zero_allowed else "positive"
+            raise error(f"{what}{field.name} = {value!r}: must be a {allowed}, finite number")

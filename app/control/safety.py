@@ -24,6 +24,7 @@ import numpy as np
 
 from app.control.errors import InvalidGain, InvalidLimit
 from app.control.gains import ImpedanceGains
+from app.errors import require_positive_fields
 from app.kinematics.se3 import Array
 
 __all__ = [
@@ -52,10 +53,7 @@ class SafetyLimits:
     max_error_rad: float = 0.001
 
     def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
-                raise InvalidLimit(f"{name} = {value!r}: must be a positive, finite number")
+        require_positive_fields(self, InvalidLimit)
 
 
 class WrenchStatus(StrEnum):

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from app.errors import NeedleGuideError
+from app.errors import NeedleGuideError, require_positive_fields
 from app.kinematics.se3 import Array
 from app.sim.clik import min_jerk
 
@@ -60,10 +60,7 @@ class HandParameters:
     give_up_after_s: float = 8.0  # the hand closes wherever it is if it has not settled by then
 
     def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            if not math.isfinite(value) or (value <= 0.0 and name != "gripper_closed_rad"):
-                raise NeedleGuideError(f"hand parameter {name} = {value!r}: must be positive and finite")
+        require_positive_fields(self, NeedleGuideError, what="hand parameter ", zero_allowed={"gripper_closed_rad"})
 
 
 @dataclass(frozen=True)
