@@ -296,10 +296,13 @@ def test_a_target_away_from_the_hand_gives_the_capped_cue_and_eq20_efforts(rig: 
     np.testing.assert_allclose(wrench[:3], CAP_N * direction / np.linalg.norm(direction), atol=1e-6)
     assert engaged[-1].distance_m == pytest.approx(0.05, rel=1e-6)
     # The efforts are eq. (20) with that wrench, as computed here in-process.
-    _, effort_msg = rig.efforts.wait_for(lambda m: True, after=max(0, len(rig.efforts) - 1))
     expected = rig.law.joint_efforts(Q_MTM, np.zeros(7), T_goal, wrench_guidance_world=wrench).efforts_mtm_Nm
     assert expected is not None
-    np.testing.assert_allclose(effort_msg.effort, expected, atol=1e-6)
+    # The arm holds still, so every engaged period commands the same efforts; a period the loaded machine
+    # lost to a watchdog trip sends compensation only. Some effort message must be eq. (20) exactly.
+    _, effort_msg = rig.efforts.wait_for(
+        lambda m: bool(np.allclose(m.effort, expected, atol=1e-6)), after=max(0, len(rig.efforts) - 50)
+    )
     assert effort_msg.name == tuple(j.name for j in load_mtm().joints)
 
 
