@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec, NeedleNudge, Optimum, SimHand
+from app.bus.schemas import GuidanceState, JsonCodec, NeedleNudge, Optimum, SimHand
 from app.services.harness import HeadlessSystem
 from app.services.settings import Settings
 
@@ -58,18 +58,6 @@ def _percentiles(values: list[float]) -> dict[str, float | None]:
     }
 
 
-def _engage(system: HeadlessSystem, timeout_s: float) -> None:
-    codec = JsonCodec(GuidanceEnable)
-    with system.expect(system.keys.app.guidance_state, JsonCodec(GuidanceState), lambda m: m.enabled) as engaged:
-        deadline = time.monotonic() + timeout_s
-        while not engaged.done and time.monotonic() < deadline:
-            system.publish(
-                system.keys.app.command("guidance_enable"), codec, GuidanceEnable(stamp=time.time(), enabled=True)
-            )
-            engaged._event.wait(0.3)
-        engaged.wait(1.0)
-
-
 def run_bus_benchmark(
     *, duration_s: float = 10.0, scenario: str = "sh26-port", stale_periods: int = 3
 ) -> dict[str, Any]:
@@ -83,7 +71,7 @@ def run_bus_benchmark(
         sub = declare_subscriber(
             system.session, app.guidance_state, JsonCodec(GuidanceState), collector, counters=system.counters
         )
-        _engage(system, 20.0)
+        system.engage_guidance(20.0)
         assert optimum.z_star is not None
         hand_z = (min(1.0, optimum.z_star[0] + 0.05), optimum.z_star[1])
         system.publish(app.sim_hand, JsonCodec(SimHand), SimHand(stamp=time.time(), z=hand_z, reach_duration_s=2.0))

@@ -14,7 +14,7 @@ import io
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 from app.bus.codec import Codec
 from app.bus.counters import MessageCounters
@@ -22,9 +22,13 @@ from app.bus.errors import BusTimeout
 from app.services.launcher import Launcher, service_command, services_for
 from app.services.settings import Settings
 
+if TYPE_CHECKING:
+    from app.bus.schemas import GuidanceState
+
 __all__ = ["Expectation", "HeadlessSystem"]
 
 T = TypeVar("T")
+C = TypeVar("C")
 START_TIMEOUT_S = 60.0  # first start compiles the optimiser's kernel if its cache is cold
 
 
@@ -122,6 +126,40 @@ class HeadlessSystem:
         ``predicate``. Declare the expectation before triggering what should produce the message."""
         return Expectation(self, key, codec, predicate)
 
+    def command_until(
+        self,
+        key: str,
+        codec: Codec[C],
+        make: Callable[[], C],
+        expectation: Expectation[T],
+        *,
+        timeout_s: float = 20.0,
+        every_s: float = 0.3,
+    ) -> T:
+        """Publish ``make()`` on ``key`` every ``every_s`` until ``expectation`` is met, and return what met
+        it. Commands are fire-and-forget and routes through the router come up asynchronously, so the
+        first one may find no subscriber yet; :class:`BusTimeout` if nothing answers in ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.publish(key, codec, make())
+            if expectation.arrived(every_s):
+                return expectation.wait(0.0)
+        return expectation.wait(0.0)
+
+    def engage_guidance(self, timeout_s: float = 20.0) -> GuidanceState:
+        """Send ``guidance_enable`` until the guidance reports itself enabled; that state."""
+        from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec
+
+        app = self.keys.app
+        with self.expect(app.guidance_state, JsonCodec(GuidanceState), lambda m: m.enabled) as enabled:
+            return self.command_until(
+                app.command("guidance_enable"),
+                JsonCodec(GuidanceEnable),
+                lambda: GuidanceEnable(stamp=time.time(), enabled=True),
+                enabled,
+                timeout_s=timeout_s,
+            )
+
     def wait_for(
         self,
         key: str,
@@ -154,6 +192,10 @@ class Expectation(Generic[T]):
     @property
     def done(self) -> bool:
         return self._event.is_set()
+
+    def arrived(self, timeout_s: float) -> bool:
+        """Whether the message has come, waiting at most ``timeout_s``."""
+        return self._event.wait(timeout_s)
 
     def wait(self, timeout_s: float = 30.0) -> T:
         if not self._event.wait(timeout_s):

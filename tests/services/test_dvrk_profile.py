@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from app.bus.cdr import typestore
-from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec, Optimum
+from app.bus.schemas import GuidanceState, JsonCodec, Optimum
 from app.grasp import GraspProblem
 from app.kinematics.se3 import quaternion_xyzw_from_matrix
 from app.models import build_mtm_model, load_mtm
@@ -121,18 +121,6 @@ def _efforts(system: HeadlessSystem, count: int, timeout_s: float = 20.0) -> lis
     return got
 
 
-def _enable(system: HeadlessSystem) -> GuidanceState:
-    codec = JsonCodec(GuidanceEnable)
-    with system.expect(system.keys.app.guidance_state, JsonCodec(GuidanceState), lambda m: m.enabled) as on:
-        for _ in range(60):
-            system.publish(
-                system.keys.app.command("guidance_enable"), codec, GuidanceEnable(stamp=time.time(), enabled=True)
-            )
-            if on._event.wait(0.5):
-                break
-        return on.wait(2.0)
-
-
 def test_guidance_commands_a_real_dvrk_in_ros2_types(dvrk_system: HeadlessSystem) -> None:
     problem = GraspProblem.from_name(SCENARIO)
     with FakeBridge(dvrk_system.session, problem):
@@ -140,7 +128,7 @@ def test_guidance_commands_a_real_dvrk_in_ros2_types(dvrk_system: HeadlessSystem
             dvrk_system.keys.app.optimiser_optimum, JsonCodec(Optimum), lambda m: m.feasible, 60
         )
         assert optimum.T_psmbase_tip is not None
-        state = _enable(dvrk_system)
+        state = dvrk_system.engage_guidance()
         assert state.distance_m is not None and state.distance_m > 0.0
         payloads = _efforts(dvrk_system, 20)
     assert len(payloads) >= 20
@@ -155,7 +143,7 @@ def test_guidance_commands_a_real_dvrk_in_ros2_types(dvrk_system: HeadlessSystem
 def test_no_guidance_while_the_master_is_not_enabled_and_homed(dvrk_system: HeadlessSystem) -> None:
     problem = GraspProblem.from_name(SCENARIO)
     with FakeBridge(dvrk_system.session, problem) as bridge:
-        _enable(dvrk_system)
+        dvrk_system.engage_guidance()
         bridge.homed = False
         state = dvrk_system.wait_for(
             dvrk_system.keys.app.guidance_state,

@@ -68,13 +68,14 @@ def grasp_system() -> Iterator[HeadlessSystem]:
 
 
 def _accept_and_wait(system: HeadlessSystem, predicate) -> GraspTaken:  # type: ignore[no-untyped-def]
-    codec = JsonCodec(AcceptGrasp)
     with system.expect(system.keys.app.grasp_taken, JsonCodec(GraspTaken), predicate) as taken:
-        for _ in range(40):  # routes come up asynchronously; the service answers the first one it gets
-            system.publish(system.keys.app.command("accept_grasp"), codec, AcceptGrasp(stamp=time.time()))
-            if taken.done or taken._event.wait(0.5):
-                break
-        return taken.wait(5.0)
+        return system.command_until(
+            system.keys.app.command("accept_grasp"),
+            JsonCodec(AcceptGrasp),
+            lambda: AcceptGrasp(stamp=time.time()),
+            taken,
+            every_s=0.5,
+        )
 
 
 def test_an_accepted_grasp_runs_the_stitch(grasp_system: HeadlessSystem) -> None:

@@ -69,11 +69,8 @@ def test_publish_and_wait_for_round_trip_through_a_service() -> None:
     with HeadlessSystem(services=("guidance",), command=_echo_service) as system:
         codec = JsonCodec(GuidanceEnable)
         with system.expect("needleguide/test/echo", codec, lambda m: m.enabled) as echo:
-            # Routes are set up asynchronously through the router: resend until the echo is seen.
-            for _ in range(50):
-                system.publish(
-                    system.keys.app.command("guidance_enable"), codec, GuidanceEnable(stamp=time.time(), enabled=True)
-                )
-                if echo._event.wait(0.2):
-                    break
-            assert echo.wait(1.0).enabled
+
+            def enable() -> GuidanceEnable:
+                return GuidanceEnable(stamp=time.time(), enabled=True)
+
+            assert system.command_until(system.keys.app.command("guidance_enable"), codec, enable, echo).enabled
