@@ -105,13 +105,15 @@ def _cmd_fk(args: argparse.Namespace) -> None:
     )
 
 
-def _problem(name: str, samples: int | None = None) -> Any:
-    """The scenario's problem, with the compiled kernel loaded (so timings exclude start-up)."""
+def _problem(name: str, samples: int | None = None, *, timed: bool = False) -> Any:
+    """The scenario's problem; ``timed``: with the compiled kernel loaded first, so that the command's
+    reported wall times exclude loading it."""
     from app.grasp import GraspProblem
 
     problem = GraspProblem.from_name(name, samples=samples)
-    problem.cost.evaluate(problem.manifold.clip(problem.z0), grad=True)
-    problem.cost.evaluate(np.tile(problem.manifold.lower, (64, 1)))  # the threaded variant too
+    if timed:
+        problem.cost.evaluate(problem.manifold.clip(problem.z0), grad=True)
+        problem.cost.evaluate(np.tile(problem.manifold.lower, (64, 1)))  # the threaded variant too
     return problem
 
 
@@ -143,7 +145,7 @@ def _cmd_optimise(args: argparse.Namespace) -> None:
     from app.optimiser import global_optimise, projected_gradient_descent
     from app.sim.experiments import optimisation_summary
 
-    problem = _problem(args.scenario, args.samples)
+    problem = _problem(args.scenario, args.samples, timed=True)
     z0 = np.array(args.z0 if args.z0 is not None else problem.z0)
     if args.global_search:
         result = global_optimise(problem.cost, grid=args.grid)
@@ -171,7 +173,7 @@ def _cmd_optimise(args: argparse.Namespace) -> None:
 def _cmd_costmap(args: argparse.Namespace) -> None:
     from app.optimiser import compute_cost_map
 
-    problem = _problem(args.scenario, args.samples)
+    problem = _problem(args.scenario, args.samples, timed=True)
     cmap = compute_cost_map(problem.cost, args.grid)
     payload: dict[str, Any] = {
         "scenario": args.scenario,
