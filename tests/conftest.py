@@ -47,7 +47,7 @@ def random_q(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.uniform(lo, hi, size=(n, 6))
 
 
-_SYSTEM_DIRS = ("services", "api", "dashboard")
+_SYSTEM_DIRS = ("services", "api", "dashboard", "browser", "campaign")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
