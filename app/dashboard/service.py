@@ -31,6 +31,7 @@ from app.dashboard.errors import DashboardError
 from app.dashboard.force import force_arrow
 from app.dashboard.heatmap import heat_map
 from app.dashboard.instrument import InstrumentGeometry, instrument_geometry
+from app.dashboard.lockdown import refuse_share_links
 from app.dashboard.painter import ScenePainter
 from app.dashboard.panel import ClientPanel
 from app.dashboard.roles import Role, role_of
@@ -137,6 +138,7 @@ class Dashboard:
             self.server.stop()
             raise DashboardError(f"port {port} is taken (viser would have moved to {bound}); set {PORT_ENV}")
         self.port = port
+        refuse_share_links(self.server, ctx.counters, ctx.log)
         self.roles: dict[int, Role] = {}
         self.panels: dict[int, ClientPanel] = {}
         self._panels_lock = threading.Lock()
