@@ -110,9 +110,15 @@ def session_history(request: Request, ctx: Ctx) -> Response:
     records = ctx.db.attempts(trainee=trainee, limit=500)
     head = "".join(f"<th>{html.escape(title)}</th>" for _, title in _COLUMNS)
     rows = "\n".join("<tr>" + "".join(f"<td>{_cell(r, name)}</td>" for name, _ in _COLUMNS) + "</tr>" for r in records)
-    csv_href = "/api/v1/sessions/export.csv" + (f"?trainee={html.escape(trainee)}" if trainee else "")
+    only = f"?trainee={html.escape(trainee)}" if trainee else ""
     body = _template(ctx, "sessions.html").substitute(
-        user=html.escape(who.user), role=html.escape(who.role), head=head, rows=rows, csv=csv_href, count=len(records)
+        user=html.escape(who.user),
+        role=html.escape(who.role),
+        head=head,
+        rows=rows,
+        csv="/api/v1/sessions/export.csv" + only,
+        curve="/api/v1/sessions/learning-curve.png" + only,
+        count=len(records),
     )
     return HTMLResponse(body)
 

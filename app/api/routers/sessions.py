@@ -13,6 +13,7 @@ from app.api.deps import Ctx, ReadPrincipal, command
 from app.api.errors import Conflict, Forbidden, NotFound
 from app.api.models import AttemptEnd, AttemptStart, UserName
 from app.api.records import AttemptRecord, TraineeSummary
+from app.reports.learning_curve import learning_curve_png
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 Trainee = Annotated[UserName | None, Query(description="only this trainee's attempts")]
@@ -32,6 +33,22 @@ def export_csv(ctx: Ctx, _who: ReadPrincipal, trainee: Trainee = None) -> Respon
         media_type="text/csv; charset=utf-8",
         headers={"Content-Disposition": 'attachment; filename="needleguide-attempts.csv"'},
     )
+
+
+@router.get(
+    "/learning-curve.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}, "description": "time to grasp, cost ratio, residual per attempt"}},
+)
+def learning_curve(ctx: Ctx, who: ReadPrincipal, trainee: Trainee = None) -> Response:
+    """Per trainee, every attempt in order: time to grasp, H(z)/H(z*), residual. A trainee sees only their own."""
+    if who.role == "trainee":
+        if trainee is not None and trainee != who.user:
+            raise Forbidden("a trainee sees only their own learning curve")
+        trainee = who.user
+    records = ctx.db.attempts(trainee=trainee, limit=10_000)
+    title = f"Learning curve of {trainee}" if trainee else "Learning curve, every trainee"
+    return Response(learning_curve_png(records, title=title), media_type="image/png")
 
 
 @router.get("/trainees")
