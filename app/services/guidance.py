@@ -20,8 +20,12 @@ States, each period:
   fresh: the cue drops to zero at once, ``MTMR/hold`` goes out once, nothing more is sent, and only a
   ``guidance_enable`` with ``enabled: true`` received while the data is fresh again clears it (``MTMR/free``
   then goes out and the coupling is latched anew); fresh data alone does not;
+- link too slow: the MTM state the period would use is older than ``SafetyLimits.max_input_age_s`` (50 ms) by
+  its header stamp against this host's wall clock (a delayed link, not a stopped one): latched as the watchdog
+  is (zero cue, ``MTMR/hold``, resumes only on ``guidance_enable``) with a ``link delay`` fault;
 - not ready: an arm is not ENABLED and homed (nothing is sent, the cue is zero);
-- off (``guidance_enable`` false) or no feasible target: zero cue; in ``servo_jf`` mode the efforts still
+- off (``guidance_enable`` false), no feasible target, or an optimum older than ``OPTIMUM_MAX_AGE_S`` (the
+  optimiser died or hangs; it republishes every second): zero cue; in ``servo_jf`` mode the efforts still
   compensate the arm (a free master), in ``body/servo_cf`` a zero wrench is sent;
 - engaged: the cue.
 
@@ -35,6 +39,7 @@ Gains commands are checked by :func:`app.control.validate_gains`; a refused one 
 from __future__ import annotations
 
 import argparse
+import math
 import gc
 import queue
 import sys
@@ -85,6 +90,7 @@ __all__ = ["GuidanceLoop", "Target", "main"]
 DVRK_ROS_RATE_HZ = 100.0  # the real dVRK publishes its ROS topics at 100 Hz by default (DVRK-FACTS.md)
 MTM_JOINTS = 7
 LOOP_JOIN_TIMEOUT_S = 2.0
+OPTIMUM_MAX_AGE_S = 3.0  # [s] three of the optimiser's 1 s republications missed: its target is no longer trusted
 
 
 @dataclass(frozen=True)
@@ -94,12 +100,13 @@ class Target:
     T_psmbase_tip: Array | None
     reason: str | None
     z_star: tuple[float, float] | None = None
+    arrival_s: float = math.inf  # when its optimum arrived (monotonic [s]); +inf: never stale (tests, no optimum)
 
 
 NO_OPTIMUM = Target(None, "no optimum received yet")
 
 
-def target_from_optimum(optimum: Optimum) -> Target:
+def target_from_optimum(optimum: Optimum, arrival_s: float = math.inf) -> Target:
     if not optimum.feasible:
         return Target(None, f"no feasible grasp: {optimum.reason}")
     pose = optimum.T_psmbase_tip
@@ -107,7 +114,7 @@ def target_from_optimum(optimum: Optimum) -> Target:
         return Target(None, "the optimum carries no T_psmbase_tip")
     q = np.asarray(pose.quaternion_xyzw, dtype=float)
     T = make_transform(matrix_from_quaternion_xyzw(q / np.linalg.norm(q)), pose.position_m)
-    return Target(T, None, optimum.z_star)
+    return Target(T, None, optimum.z_star, arrival_s)
 
 
 def couple_at(T_mtmbase_mtmtip: Array, T_psmbase_psmtip: Array, scale: float) -> MasterSlaveMapping:
@@ -225,7 +232,7 @@ class GuidanceLoop:
                 ctx.session,
                 app.optimiser_optimum,
                 JsonCodec(Optimum),
-                lambda r: setattr(self, "target", target_from_optimum(r.message)),
+                lambda r: setattr(self, "target", target_from_optimum(r.message, r.arrival_s)),
                 counters=ctx.counters,
             ),
             declare_subscriber(
@@ -357,6 +364,23 @@ class GuidanceLoop:
         self.hold_pub.put(EmptyMsg())
         self.ctx.log.error("%s; MTM told to hold, guidance_enable resumes", self.latched_fault)
 
+    def _trip_link(self, delay_s: float) -> None:
+        limit = self.limits.max_input_age_s
+        self.latched_fault = f"link delay: MTM state {1e3 * delay_s:.0f} ms old by its stamp (limit {1e3 * limit:g} ms)"
+        self.mapping = None
+        self.controller.safety.reset()
+        self.hold_pub.put(EmptyMsg())
+        self.ctx.log.error("%s; MTM told to hold, guidance_enable resumes", self.latched_fault)
+
+    def _current_target(self, now_s: float) -> Target:
+        """The newest optimum's target, or none once it is older than ``OPTIMUM_MAX_AGE_S``."""
+        target = self.target  # read once: the optimum callback may replace it at any time
+        age_s = now_s - target.arrival_s
+        if target.T_psmbase_tip is not None and age_s > OPTIMUM_MAX_AGE_S:
+            why = f"optimum stale: the newest is {age_s:.1f} s old (limit {OPTIMUM_MAX_AGE_S:g} s; optimiser silent)"
+            return Target(None, why)
+        return target
+
     def _not_ready(self) -> str | None:
         for name, latest in (("MTM", self.mtm_ready), ("PSM", self.psm_ready)):
             got = latest.get()
@@ -427,6 +451,10 @@ class GuidanceLoop:
             self.mapping = None
             return None, not_ready, None
         self.input_stamp_s = mtm.message.stamp.to_seconds()
+        delay_s = time.time() - self.input_stamp_s
+        if delay_s > self.limits.max_input_age_s:
+            self._trip_link(delay_s)
+            return None, self.latched_fault, None
         q = mtm.message.position
         qd = mtm.message.velocity if mtm.message.velocity.size else np.zeros(MTM_JOINTS)
         if not self.armed:
@@ -434,7 +462,7 @@ class GuidanceLoop:
             return out, "guidance off (send guidance_enable to switch it on)", mtm.arrival_s
         if self.mapping is None:
             self.mapping = couple_at(self.law.kinematics.tip_pose(q), psm.message.to_transform(), self.scale)
-        target = self.target  # read once: the optimum callback may replace it at any time
+        target = self._current_target(now_s)
         out = self._engaged(target, q, qd, mtm.arrival_s, now_s)
         fault = None if target.T_psmbase_tip is not None and self.mapping is not None else f"no target: {target.reason}"
         return out, fault, mtm.arrival_s

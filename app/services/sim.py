@@ -43,8 +43,8 @@ from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import Array
 from app.services.runtime import ServiceContext, pace, run_service
 from app.services.settings import Settings
-from app.sim.dvrk import DvrkState, SimulatedDvrk
-from app.sim.mtm_plant import PLANT_PERIOD_S
+from app.sim.dvrk import DvrkState, InvalidSimCommand, SimulatedDvrk
+from app.sim.mtm_plant import HOLD_TIMEOUT_S, PLANT_PERIOD_S
 
 __all__ = ["NEEDLE_RATE_HZ", "OPERATING_STATE_RATE_HZ", "ArmStatus", "SimService", "main"]
 
@@ -264,8 +264,10 @@ class SimService:
 
     def _declare_subscribers(self) -> None:
         robot, app, core = self.ctx.keys.robot, self.ctx.keys.app, self.core_proxy
-        self._subscribe(robot.mtm_servo_jf, SERVO_JF, lambda m: core().command_efforts(m.effort))
-        self._subscribe(robot.mtm_body_servo_cf, WRENCH_STAMPED, lambda m: core().command_body_wrench(m.as_vector()))
+        self._subscribe(robot.mtm_servo_jf, SERVO_JF, lambda m: core().command_efforts(_fresh(m).effort))
+        self._subscribe(
+            robot.mtm_body_servo_cf, WRENCH_STAMPED, lambda m: core().command_body_wrench(_fresh(m).as_vector())
+        )
         self._subscribe(robot.mtm_hold, EMPTY, lambda _: core().hold())
         self._subscribe(robot.mtm_free, EMPTY, lambda _: core().free())
         self._subscribe(robot.psm_servo_cp, POSE_STAMPED, lambda m: core().servo_cp(m.to_transform()))
@@ -406,6 +408,7 @@ class SimService:
             if due > MAX_CATCH_UP_STEPS:
                 self.counts.dropped_steps += due - MAX_CATCH_UP_STEPS
                 steps += due - MAX_CATCH_UP_STEPS
+                self.core.plant.elapse((due - MAX_CATCH_UP_STEPS) * PLANT_PERIOD_S)  # the arm's watchdog runs on
                 due = MAX_CATCH_UP_STEPS
             for _ in range(due):
                 state = self.core.step()
@@ -426,6 +429,15 @@ class SimService:
             self._arm_changed.clear()
             for arm, publisher in self._state_pub.items():
                 publisher.put(self.arms[arm].message(stamp))
+
+
+def _fresh(message: M) -> M:
+    """An effort command younger than the arm's watchdog (its header stamp, this host's wall clock); an older one
+    (held in a network buffer while the process was frozen) is refused, as a real arm would already hold."""
+    age_s = time.time() - message.stamp.to_seconds()  # type: ignore[attr-defined]
+    if age_s > HOLD_TIMEOUT_S:
+        raise InvalidSimCommand(f"stale effort command: {1e3 * age_s:.0f} ms old (limit {1e3 * HOLD_TIMEOUT_S:g} ms)")
+    return message
 
 
 def _scale(value: ConfigValue) -> float:

@@ -21,6 +21,7 @@ critically damped), ignoring the stale command. The next command releases the ho
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,6 +109,12 @@ class MtmPlant:
         self._tau_cmd = tau.copy()
         self._last_command_s = self.t_s
         self._q_hold = None
+
+    def elapse(self, seconds: float) -> None:
+        """Wall time passed without physics steps (the simulator fell behind, or was frozen): the held command
+        ages by ``seconds``, so the hold watchdog counts the time a real arm's would have."""
+        if math.isfinite(seconds) and seconds > 0.0:
+            self._last_command_s -= seconds
 
     def command_wrench(self, wrench_tip_world: ArrayLike) -> None:
         """``servo_cf`` on a dVRK that compensates its own gravity: tau = g_true(q) + J^T w."""
