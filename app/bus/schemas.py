@@ -27,6 +27,8 @@ __all__ = [
     "MAX_HAND_REACH_S",
     "MAX_NUDGE_ROTATION_RAD",
     "MAX_NUDGE_TRANSLATION_M",
+    "MAX_OPTIMUM_HISTORY",
+    "MAX_TRACE_SAMPLES",
     "AcceptGrasp",
     "Branch",
     "CommandCodec",
@@ -40,6 +42,7 @@ __all__ = [
     "GraspTaken",
     "GuidanceEnable",
     "GuidanceState",
+    "Iterate",
     "JsonCodec",
     "LoopStats",
     "NeedleNudge",
@@ -50,6 +53,7 @@ __all__ = [
     "Scenario",
     "SimHand",
     "StitchOutcome",
+    "StitchTrace",
     "decode",
     "encode",
 ]
@@ -60,6 +64,8 @@ MAX_NUDGE_ROTATION_RAD = 3.141592653589793  # [rad] rotation-vector norm of one 
 COMMAND_MAX_BYTES = 16 * 1024  # an operator command is a few hundred bytes
 MAX_HAND_REACH_S = 30.0  # [s] longest reach the simulated hand accepts
 MAX_GRIPPER_RAD = 1.2  # [rad] about 70 degrees, beyond the MTM gripper's 60-degree opening
+MAX_OPTIMUM_HISTORY = 256  # iterates of the descent an optimum carries (the descent stops at 200 steps)
+MAX_TRACE_SAMPLES = 101  # samples of the joint trace a stitch outcome carries
 _MAX_TEXT = 512  # characters in a reason, name or fault description
 
 Stamp = Annotated[float, Field(ge=0.0, description="UNIX time [s]")]
@@ -114,6 +120,13 @@ class Pose(Payload):
         return self
 
 
+class Iterate(Payload):
+    """One accepted iterate of the projected descent (eq. 12-13): the grasp and its cost."""
+
+    z: GraspZ
+    H: float  # cost, eq. 8 [-]
+
+
 class Optimum(Payload):
     """``needleguide/optimiser/optimum``: z* and the ranked alternatives, or why there is none."""
 
@@ -130,6 +143,9 @@ class Optimum(Payload):
     # on z*'s branch: the guidance maps it through eq. 18 to its MTM target. Optional: added in v1, readers of
     # older senders see None.
     T_psmbase_tip: Pose | None = None
+    # The descent that found z*: its start, then every accepted iterate, so H never increases along it (eq. 12-13
+    # with Armijo). Optional: added in v1, older senders leave it empty.
+    history: list[Iterate] = Field(default_factory=list, max_length=MAX_OPTIMUM_HISTORY)
 
     @model_validator(mode="after")
     def _consistent(self) -> Self:
@@ -204,8 +220,48 @@ class GraspTaken(Payload):
     message: Text | None = None
 
 
+JointIndex = Annotated[int, Field(ge=1, le=6)]  # PSM joint number, 1-based as in the DH tables
+NonNegative6 = tuple[
+    Annotated[float, Field(ge=0)],
+    Annotated[float, Field(ge=0)],
+    Annotated[float, Field(ge=0)],
+    Annotated[float, Field(ge=0)],
+    Annotated[float, Field(ge=0)],
+    Annotated[float, Field(ge=0)],
+]
+
+
+class StitchTrace(Payload):
+    """The joints during an executed stitch, resampled to at most :data:`MAX_TRACE_SAMPLES` samples.
+
+    ``q[k]`` is the joint vector at ``t_s[k]`` [rad, rad, m, rad, rad, rad]; ``speed[k]`` the largest |qdot|
+    of each joint since the previous sample [rad/s, m/s for joint 3], so a peak between samples still shows;
+    ``lower``/``upper`` the joint limits in force."""
+
+    t_s: list[Annotated[float, Field(ge=0.0)]] = Field(min_length=2, max_length=MAX_TRACE_SAMPLES)
+    q: list[Vector6] = Field(max_length=MAX_TRACE_SAMPLES)
+    speed: list[NonNegative6] = Field(max_length=MAX_TRACE_SAMPLES)
+    lower: Vector6
+    upper: Vector6
+
+    @model_validator(mode="after")
+    def _shape(self) -> Self:
+        if not len(self.q) == len(self.speed) == len(self.t_s):
+            raise ValueError(f"t_s, q and speed must have one entry per sample ({len(self.t_s)})")
+        if any(hi <= lo for lo, hi in zip(self.lower, self.upper, strict=True)):
+            raise ValueError("every upper limit must exceed its lower limit")
+        if any(b < a for a, b in zip(self.t_s, self.t_s[1:], strict=False)):
+            raise ValueError("t_s must not decrease")
+        return self
+
+
 class StitchOutcome(Payload):
-    """``needleguide/stitch/outcome``: what executing the stitch from the taken grasp did."""
+    """``needleguide/stitch/outcome``: what executing the stitch from the taken grasp did.
+
+    The figures after ``joint_limit_hit`` are optional (added in v1; older senders and recordings leave them
+    out): ``min_limit_margin`` is the smallest distance of any joint to a limit along the stitch as a fraction
+    of that joint's range (0 at a limit, 0.5 mid-range), ``peak_joint_speed_rad_s`` the largest |qdot| of the
+    revolute joints (joint 3 is prismatic and left out), each with the joint it happened on."""
 
     stamp: Stamp
     success: bool
@@ -214,6 +270,11 @@ class StitchOutcome(Payload):
     max_tracking_error_m: Annotated[float, Field(ge=0.0)]
     max_orientation_error_rad: Annotated[float, Field(ge=0.0)]
     joint_limit_hit: bool
+    min_limit_margin: Annotated[float, Field(ge=0.0, le=0.5)] | None = None
+    min_limit_margin_joint: JointIndex | None = None
+    peak_joint_speed_rad_s: Annotated[float, Field(ge=0.0)] | None = None
+    peak_joint_speed_joint: JointIndex | None = None
+    trace: StitchTrace | None = None
 
 
 class AcceptGrasp(Payload):

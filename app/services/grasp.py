@@ -4,7 +4,9 @@ On ``needleguide/command/accept_grasp`` it takes the newest PSM tool pose (``PSM
 base frame), joints (``PSM1/measured_js``) and needle pose (``needle/measured_cp``, world frame),
 projects the tool onto the grasp manifold and publishes ``needleguide/grasp/taken`` (accepted or not,
 z, residuals, the message). An accepted grasp is then executed — the post-grasp stitch with CLIK and
-saturation on the PSM's own branch — and ``needleguide/stitch/outcome`` is published. The work runs in
+saturation on the PSM's own branch — and ``needleguide/stitch/outcome`` is published, with the figures the
+training records keep (minimum joint-limit margin, peak joint speed; :func:`app.sim.stitch_execution.stitch_figures`)
+and a resampled joint trace for the dashboard's plots. The work runs in
 this process's own thread: a stitch takes a fraction of a second of computation, which must never sit
 in the guidance loop's process.
 """
@@ -19,15 +21,16 @@ import numpy as np
 
 from app.bus.cdr import JOINT_STATE, POSE_STAMPED
 from app.bus.messages import JointStateMsg, PoseMsg
-from app.bus.schemas import AcceptGrasp, Branch, GraspTaken, JsonCodec, Optimum, StitchOutcome
+from app.bus.schemas import AcceptGrasp, Branch, GraspTaken, JsonCodec, Optimum, StitchOutcome, StitchTrace
 from app.control.grasp_acceptance import GraspAttempt, attempt_grasp
 from app.errors import NeedleGuideError
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import Array, transform_inverse
 from app.services.runtime import ServiceContext, run_service
 from app.services.settings import Settings
+from app.sim.stitch_execution import GraspExecution, stitch_figures
 
-__all__ = ["GraspReferee", "main"]
+__all__ = ["GraspReferee", "main", "stitch_outcome"]
 
 MAX_STATE_AGE_S = 0.5  # PSM and needle poses older than this are not judged
 
@@ -135,19 +138,38 @@ class GraspReferee:
         self.ctx.log.info("%s", acc.message)
         if attempt.execution is None:
             return
-        summary = attempt.execution.summary()
-        hit = bool(summary["joint_limit_hit"])
-        self._outcome.put(
-            StitchOutcome(
-                stamp=time.time(),
-                success=not hit,
-                reason=f"joints {summary['saturated_joints']} saturated" if hit else None,
-                z=(float(z[0]), float(z[1])),
-                max_tracking_error_m=float(summary["max_tracking_error_m"]),  # type: ignore[arg-type]
-                max_orientation_error_rad=float(summary["max_orientation_error_rad"]),  # type: ignore[arg-type]
-                joint_limit_hit=hit,
-            )
-        )
+        self._outcome.put(stitch_outcome(attempt.execution, (float(z[0]), float(z[1]))))
+
+
+def _vector6(row: Array) -> tuple[float, float, float, float, float, float]:
+    return tuple(float(v) for v in row)  # type: ignore[return-value]
+
+
+def stitch_outcome(execution: GraspExecution, z: tuple[float, float], *, stamp: float | None = None) -> StitchOutcome:
+    """The ``stitch/outcome`` payload of one executed stitch, its record figures and its trace."""
+    summary = execution.summary()
+    figures = stitch_figures(execution.run)
+    hit = figures.joint_limit_hit
+    return StitchOutcome(
+        stamp=time.time() if stamp is None else stamp,
+        success=not hit,
+        reason=f"joints {summary['saturated_joints']} saturated" if hit else None,
+        z=z,
+        max_tracking_error_m=float(summary["max_tracking_error_m"]),  # type: ignore[arg-type]
+        max_orientation_error_rad=float(summary["max_orientation_error_rad"]),  # type: ignore[arg-type]
+        joint_limit_hit=hit,
+        min_limit_margin=figures.min_limit_margin,
+        min_limit_margin_joint=figures.min_limit_margin_joint,
+        peak_joint_speed_rad_s=figures.peak_joint_speed_rad_s,
+        peak_joint_speed_joint=figures.peak_joint_speed_joint,
+        trace=StitchTrace(
+            t_s=[float(t) for t in figures.t_s],
+            q=[_vector6(row) for row in figures.q],
+            speed=[_vector6(row) for row in figures.speed],
+            lower=_vector6(figures.lower),
+            upper=_vector6(figures.upper),
+        ),
+    )
 
 
 def _body(ctx: ServiceContext) -> None:

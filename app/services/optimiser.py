@@ -43,11 +43,13 @@ import numpy as np
 from app.bus.cdr import POSE_STAMPED
 from app.bus.messages import PoseMsg
 from app.bus.schemas import (
+    MAX_OPTIMUM_HISTORY,
     Branch,
     CommandCodec,
     ConfigValue,
     Costmap,
     GraspCandidate,
+    Iterate,
     JsonCodec,
     NeedleNudge,
     Optimum,
@@ -147,6 +149,18 @@ def costmap_payload(cmap: CostMap, stamp: float) -> Costmap:
 
 def _branch(descent: DescentResult) -> Branch | None:
     return None if descent.branch is None else Branch(**descent.branch.as_dict())  # type: ignore[arg-type]
+
+
+def descent_history(descent: DescentResult, limit: int = MAX_OPTIMUM_HISTORY) -> list[Iterate]:
+    """The descent's start and accepted iterates (H never increases along them); evenly thinned to ``limit``
+    entries, the first and the last kept, if the descent took more steps."""
+    count = min(len(descent.history_z), len(descent.history_H))
+    keep = [int(k) for k in np.unique(np.rint(np.linspace(0, count - 1, min(count, limit))))] if count else []
+    return [
+        Iterate(z=(float(descent.history_z[k][0]), float(descent.history_z[k][1])), H=float(descent.history_H[k]))
+        for k in keep
+        if math.isfinite(descent.history_H[k])
+    ]
 
 
 def _finite_result(descent: DescentResult) -> bool:
@@ -295,6 +309,7 @@ class OptimumTracker:
             needle_stamp=needle_stamp,
             solve_time_s=solve_time_s,
             T_psmbase_tip=pose_payload(T_psmbase_tip),
+            history=descent_history(best),
         )
 
 

@@ -1,4 +1,5 @@
-"""Execute the post-grasp stitch of a grasp z with CLIK (see :mod:`app.sim.clik`)."""
+"""Execute the post-grasp stitch of a grasp z with CLIK (see :mod:`app.sim.clik`), and the figures of the
+training records: limit contact, the minimum joint-limit margin, the peak joint speed and a resampled trace."""
 
 from __future__ import annotations
 
@@ -14,7 +15,31 @@ from app.kinematics.se3 import Array, cross
 from app.models.pinocchio_models import build_psm_model
 from app.sim.clik import ClikOptions, StitchExecution, min_jerk, run_clik
 
-__all__ = ["GraspExecution", "execute_grasp"]
+__all__ = ["DEFAULT_TRACE_SAMPLES", "GraspExecution", "StitchFigures", "execute_grasp", "stitch_figures"]
+
+DEFAULT_TRACE_SAMPLES = 101  # samples of the trace a stitch outcome carries (app.bus.schemas.MAX_TRACE_SAMPLES)
+
+
+@dataclass(frozen=True)
+class StitchFigures:
+    """What the records keep of one executed stitch (joints numbered from 1, as in the DH tables).
+
+    ``min_limit_margin``: min over the stitch and the joints of min(q - q-, q+ - q) / (q+ - q-), in [0, 0.5].
+    ``peak_joint_speed_rad_s``: max over the stitch of |qdot| of the revolute joints [rad/s] (joint 3 is
+    prismatic, in m/s, and is left out). The trace keeps ``samples`` instants evenly spread over the stitch
+    (the first and the last included); its speeds are the largest |qdot| of each joint since the previous
+    kept instant, so no peak falls between two samples."""
+
+    joint_limit_hit: bool
+    min_limit_margin: float
+    min_limit_margin_joint: int
+    peak_joint_speed_rad_s: float
+    peak_joint_speed_joint: int
+    t_s: Array  # (K,)
+    q: Array  # (K, 6)
+    speed: Array  # (K, 6) >= 0
+    lower: Array  # (6,)
+    upper: Array  # (6,)
 
 
 @dataclass
@@ -55,3 +80,33 @@ def execute_grasp(
     model = build_psm_model(problem.psm)
     run = run_clik(model, problem.limits, desired, plan.q[0], stitch.duration_s, options)
     return GraspExecution(plan, run)
+
+
+def stitch_figures(run: StitchExecution, *, samples: int = DEFAULT_TRACE_SAMPLES) -> StitchFigures:
+    """The record figures and the resampled trace of one CLIK run (see :class:`StitchFigures`)."""
+    if samples < 2:
+        raise ValueError(f"samples must be at least 2, got {samples}")
+    lo, hi = np.asarray(run.limits.lower, dtype=float), np.asarray(run.limits.upper, dtype=float)
+    margin = np.clip(np.minimum(run.q - lo, hi - run.q) / (hi - lo), 0.0, 0.5)  # (T, 6)
+    k_margin, j_margin = np.unravel_index(int(np.argmin(margin)), margin.shape)
+    speed = np.abs(run.qdot)
+    revolute = np.asarray(run.limits.revolute, dtype=bool)
+    peak_per_joint = np.where(revolute, np.max(speed, axis=0), -1.0)
+    j_speed = int(np.argmax(peak_per_joint))
+    keep = np.unique(np.rint(np.linspace(0, len(run.t_s) - 1, min(samples, len(run.t_s)))).astype(int))
+    envelope = np.empty((len(keep), 6))
+    envelope[0] = speed[keep[0]]
+    for i in range(1, len(keep)):
+        envelope[i] = np.max(speed[keep[i - 1] + 1 : keep[i] + 1], axis=0)
+    return StitchFigures(
+        joint_limit_hit=run.joint_limit_hit,
+        min_limit_margin=float(margin[k_margin, j_margin]),
+        min_limit_margin_joint=int(j_margin) + 1,
+        peak_joint_speed_rad_s=float(max(peak_per_joint[j_speed], 0.0)),
+        peak_joint_speed_joint=j_speed + 1,
+        t_s=run.t_s[keep].copy(),
+        q=run.q[keep].copy(),
+        speed=envelope,
+        lower=lo.copy(),
+        upper=hi.copy(),
+    )

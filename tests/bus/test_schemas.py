@@ -23,6 +23,7 @@ from app.bus.schemas import (
     GraspTaken,
     GuidanceEnable,
     GuidanceState,
+    Iterate,
     JsonCodec,
     NeedleNudge,
     Optimum,
@@ -30,11 +31,19 @@ from app.bus.schemas import (
     Reset,
     Scenario,
     StitchOutcome,
+    StitchTrace,
     decode,
     encode,
 )
 
 BRANCH = Branch(jaw_flipped=False, roll_turns=0)
+TRACE = StitchTrace(
+    t_s=[0.0, 1.0],
+    q=[(0.0, 0.1, 0.12, 0.0, 0.0, 0.0), (0.1, 0.2, 0.13, 0.5, -0.2, 0.1)],
+    speed=[(0.0,) * 6, (0.1, 0.1, 0.01, 0.5, 0.2, 0.1)],
+    lower=(-1.0, -1.0, 0.0, -3.0, -1.5, -1.5),
+    upper=(1.0, 1.0, 0.24, 3.0, 1.5, 1.5),
+)
 GUIDANCE = GuidanceState(
     stamp=1_797_000_000.25,
     seq=42,
@@ -58,6 +67,7 @@ SAMPLES: list[Payload] = [
         alternatives=[GraspCandidate(z=(0.6, -0.5), H=0.4, branch=Branch(jaw_flipped=True, roll_turns=-1))],
         needle_stamp=0.9,
         solve_time_s=0.02,
+        history=[Iterate(z=(0.0, 0.0), H=0.5), Iterate(z=(0.4, 1.2), H=0.31)],
     ),
     Optimum(stamp=1.0, feasible=False, reason="no grasp reaches the exit point"),
     Costmap(stamp=1.0, n=[0.0, 0.5, 1.0], alpha=[-1.0, 1.0], H=[[0.1, None], [0.2, 0.3], [None, None]]),
@@ -69,6 +79,19 @@ SAMPLES: list[Payload] = [
         max_tracking_error_m=1e-4,
         max_orientation_error_rad=1e-3,
         joint_limit_hit=False,
+    ),
+    StitchOutcome(
+        stamp=3.0,
+        success=True,
+        z=(0.41, 1.19),
+        max_tracking_error_m=1e-4,
+        max_orientation_error_rad=1e-3,
+        joint_limit_hit=False,
+        min_limit_margin=0.045,
+        min_limit_margin_joint=5,
+        peak_joint_speed_rad_s=6.99,
+        peak_joint_speed_joint=4,
+        trace=TRACE,
     ),
     AcceptGrasp(stamp=1.0),
     Gains(stamp=1.0, mass=(1.5,) * 6, stiffness=(100.0,) * 6, damping=(20.0,) * 6),
@@ -142,11 +165,31 @@ def test_oversized_is_rejected_before_parsing() -> None:
         lambda: Config(service="nobody", values={}),  # type: ignore[arg-type]
         lambda: GuidanceState(**{**GUIDANCE.model_dump(), "wrench": (float("nan"),) * 6}),
         lambda: AcceptGrasp(stamp=-1.0),
+        lambda: StitchTrace(**{**TRACE.model_dump(), "t_s": [0.0]}),  # one sample is no trace
+        lambda: StitchTrace(**{**TRACE.model_dump(), "speed": TRACE.speed[:1]}),  # lengths differ
+        lambda: StitchTrace(**{**TRACE.model_dump(), "t_s": [1.0, 0.0]}),  # time runs backwards
+        lambda: StitchTrace(**{**TRACE.model_dump(), "upper": TRACE.lower}),  # empty ranges
+        lambda: StitchTrace(**{**TRACE.model_dump(), "speed": [(0.0,) * 6, (-0.1,) + (0.0,) * 5]}),  # |qdot| < 0
+        lambda: StitchOutcome(**{**SAMPLES[6].model_dump(), "min_limit_margin": 0.6}),  # beyond mid-range
+        lambda: StitchOutcome(**{**SAMPLES[6].model_dump(), "peak_joint_speed_joint": 7}),  # no joint 7
+        lambda: Optimum(**{**SAMPLES[1].model_dump(), "history": [{"z": (0.0, 0.0), "H": 1.0}] * 257}),
     ],
 )
 def test_invalid_payloads_cannot_be_built(build) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ValueError):  # pydantic.ValidationError is a ValueError
         build()
+
+
+def test_an_outcome_and_an_optimum_from_an_older_sender_still_decode() -> None:
+    """Recordings made before the optional figures existed read them as null / empty."""
+    old_outcome = (
+        b'{"v":1,"stamp":3.0,"success":true,"reason":null,"z":[0.4,1.2],"max_tracking_error_m":0.0001,'
+        b'"max_orientation_error_rad":0.001,"joint_limit_hit":false}'
+    )
+    outcome = decode(StitchOutcome, old_outcome, key="needleguide/stitch/outcome")
+    assert outcome.min_limit_margin is None and outcome.peak_joint_speed_rad_s is None and outcome.trace is None
+    old_optimum = b'{"v":1,"stamp":1.0,"feasible":false,"reason":"no grasp"}'
+    assert decode(Optimum, old_optimum, key="needleguide/optimiser/optimum").history == []
 
 
 def test_command_table_covers_every_command_name() -> None:
