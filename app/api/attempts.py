@@ -99,6 +99,10 @@ class AttemptTracker:
                     joint_limit_hit=outcome.joint_limit_hit,
                     peak_tracking_error_m=outcome.max_tracking_error_m,
                     peak_orientation_error_rad=outcome.max_orientation_error_rad,
+                    min_limit_margin=outcome.min_limit_margin,
+                    min_limit_margin_joint=outcome.min_limit_margin_joint,
+                    peak_joint_speed_rad_s=outcome.peak_joint_speed_rad_s,
+                    peak_joint_speed_joint=outcome.peak_joint_speed_joint,
                 )
         except Exception:
             _log.exception("recording a stitch outcome failed")

@@ -5,6 +5,12 @@ An attempt is ``open`` from the trainee's first action, ``grasped`` once a grasp
 hand, ``interrupted`` when the front door finds it unfinished at start-up (it had restarted mid-attempt).
 Every write is its own committed transaction (WAL, synchronous FULL), so a browser that closes or a
 process that dies loses nothing already seen.
+
+Schema versions (``PRAGMA user_version``): 1, the first; 2 adds ``min_limit_margin_joint`` and
+``peak_joint_speed_joint``. Opening a database adds every column of :class:`AttemptRecord` it lacks
+(``ALTER TABLE ... ADD COLUMN``, nullable, in one transaction), so an older file keeps its rows, which read
+the new fields as null; a file written by a newer version (higher ``user_version``) is refused rather
+than half-understood.
 """
 
 from __future__ import annotations
@@ -22,11 +28,23 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 
-__all__ = ["ATTEMPT_FIELDS", "AttemptRecord", "AttemptStatus", "RecordsDB", "TraineeSummary"]
+__all__ = [
+    "ATTEMPT_FIELDS",
+    "SCHEMA_VERSION",
+    "AttemptRecord",
+    "AttemptStatus",
+    "RecordsDB",
+    "RecordsSchemaError",
+    "TraineeSummary",
+]
 
 AttemptStatus = Literal["open", "grasped", "completed", "abandoned", "interrupted"]
 UNFINISHED: tuple[AttemptStatus, ...] = ("open", "grasped")
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+
+
+class RecordsSchemaError(RuntimeError):
+    """The database was written by a newer NeedleGuide (its schema version is unknown here)."""
 
 
 class AttemptRecord(BaseModel):
@@ -57,8 +75,10 @@ class AttemptRecord(BaseModel):
     stitch_success: bool | None = None
     stitch_reason: str | None = None
     joint_limit_hit: bool | None = None
-    min_limit_margin: float | None = None  # not on the bus yet (StitchOutcome has no margin)
-    peak_joint_speed_rad_s: float | None = None  # not on the bus yet
+    min_limit_margin: float | None = None  # smallest joint-limit distance along the stitch, fraction of the range
+    min_limit_margin_joint: int | None = None  # the joint it was on (1-6); schema version 2
+    peak_joint_speed_rad_s: float | None = None  # largest revolute |qdot| during the stitch
+    peak_joint_speed_joint: int | None = None  # the joint it was on (1-6); schema version 2
     peak_tracking_error_m: float | None = None
     peak_orientation_error_rad: float | None = None
     gains: dict[str, list[float]] | None = None  # mass, stiffness, damping in force at the start
@@ -87,12 +107,13 @@ _COLUMNS = {  # columns with constraints; every other one is nullable TEXT, INTE
 }
 _TEXT = {"trainee", "scenario", "status", "last_refusal", "stitch_reason", "gains"}
 _BOOL = {"stitch_success", "joint_limit_hit"}
+_INTEGER = {"min_limit_margin_joint", "peak_joint_speed_joint"}
 
 
 def _column_sql(name: str) -> str:
     if name in _COLUMNS:
         return f"{name} {_COLUMNS[name]}"
-    return f"{name} {'TEXT' if name in _TEXT else 'INTEGER' if name in _BOOL else 'REAL'}"
+    return f"{name} {'TEXT' if name in _TEXT else 'INTEGER' if name in _BOOL | _INTEGER else 'REAL'}"
 
 
 class RecordsDB:
@@ -106,10 +127,24 @@ class RecordsDB:
         self._db.row_factory = sqlite3.Row
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=FULL")
-        columns = ", ".join(_column_sql(name) for name in ATTEMPT_FIELDS)
-        self._db.execute(f"CREATE TABLE IF NOT EXISTS attempts ({columns})")
-        self._db.execute("CREATE INDEX IF NOT EXISTS attempts_trainee ON attempts (trainee, started_at)")
-        self._db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        self._migrate()
+
+    def _migrate(self) -> None:
+        """Create the table, or add the columns an older schema version lacks (module docstring)."""
+        with self._transaction() as db:
+            version = int(db.execute("PRAGMA user_version").fetchone()[0])
+            if version > SCHEMA_VERSION:
+                raise RecordsSchemaError(
+                    f"{self.path} has records schema version {version}; this NeedleGuide reads up to {SCHEMA_VERSION}"
+                )
+            columns = ", ".join(_column_sql(name) for name in ATTEMPT_FIELDS)
+            db.execute(f"CREATE TABLE IF NOT EXISTS attempts ({columns})")
+            present = {row["name"] for row in db.execute("PRAGMA table_info(attempts)")}
+            self.added_columns = [name for name in ATTEMPT_FIELDS if name not in present]
+            for name in self.added_columns:  # nullable, no default: old rows read null
+                db.execute(f"ALTER TABLE attempts ADD COLUMN {_column_sql(name)}")
+            db.execute("CREATE INDEX IF NOT EXISTS attempts_trainee ON attempts (trainee, started_at)")
+            db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     def close(self) -> None:
         with self._lock:

@@ -51,6 +51,10 @@ _COLUMNS = (
     ("position_residual_mm", "residual [mm]"),
     ("stitch_success", "stitch ok"),
     ("joint_limit_hit", "limit contact"),
+    ("min_limit_margin", "min limit margin [of range]"),
+    ("min_limit_margin_joint", "on joint"),
+    ("peak_joint_speed_rad_s", "peak joint speed [rad/s]"),
+    ("peak_joint_speed_joint", "on joint"),
     ("peak_tracking_error_m", "peak tracking error [m]"),
 )
 
