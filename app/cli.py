@@ -319,6 +319,30 @@ def _cmd_bench(args: argparse.Namespace) -> None:
     _emit(payload, args.json, lambda p: json.dumps(_jsonable(p), indent=2))
 
 
+def _verdict(item: dict[str, Any]) -> str:
+    return "passed" if item["passed"] else "FAILED " + ", ".join(item["failed_checks"])
+
+
+def _cmd_campaign(args: argparse.Namespace) -> None:
+    from app.campaign.runner import ITEMS, run_campaign
+
+    if not (math.isfinite(args.minutes) and args.minutes > 0):
+        raise NeedleGuideError(f"--minutes must be a positive number, got {args.minutes}")
+    unknown = sorted(set(args.only or ()) - set(ITEMS))
+    if unknown:
+        raise NeedleGuideError(f"unknown campaign items {unknown}; one of {', '.join(ITEMS)}")
+    payload = run_campaign(
+        minutes=args.minutes, short=args.short, only=args.only, log_dir=Path(args.logs) if args.logs else None
+    )
+    _emit(
+        payload,
+        args.json,
+        lambda p: "\n".join(f"{i['name']:<40} {_verdict(i)}" for i in p["items"]),
+    )
+    if not payload["passed"]:
+        raise SystemExit(1)
+
+
 # ---------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="needleguide", description="Haptic-guided needle grasping for the dVRK")
@@ -406,6 +430,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
     p.add_argument("--duration", type=float, default=10.0, help="bus: seconds recorded")
     p.add_argument("--stale-periods", type=int, default=3, help="bus: the guidance watchdog's limit [periods]")
+    p = add("campaign", _cmd_campaign, "faults, bad input, load and soak against the running system, with figures")
+    p.add_argument("--minutes", type=float, default=30.0, help="wall-clock budget; the soak gets what is left")
+    p.add_argument("--short", action="store_true", help="the CI version of every item (minutes, not hours)")
+    p.add_argument("--only", action="append", default=None, metavar="ITEM", help="run only this item (repeatable)")
+    p.add_argument("--logs", default=None, metavar="DIR", help="keep every service's log here")
     return parser
 
 

@@ -63,6 +63,10 @@ def _record_trip(result: ItemResult, prefix: str, trip: TripFigures | None, opts
     return result.check(f"{prefix}zero_within_limit", trip.periods_after_first_missing <= _trip_rule(opts))
 
 
+def _tripped_after(t_fault: float) -> Callable[[GuidanceState], bool]:
+    return lambda s: s.stamp > t_fault and is_zero_cue(s) and (s.fault or "").startswith("watchdog")
+
+
 def _arm_and_inject(rig: Rig, inject: Callable[[], float]) -> tuple[float, TripFigures | None, int]:
     """Guidance pulling, then ``inject()`` (returns the wall time of the fault); retried while the watchdog
     had already tripped on its own just before the fault. (t_fault, trip figures, attempts used)."""
@@ -73,7 +77,7 @@ def _arm_and_inject(rig: Rig, inject: Callable[[], float]) -> tuple[float, TripF
         t_fault = inject()
         try:
             states.wait_for(
-                lambda s, t=t_fault: s.stamp > t and is_zero_cue(s) and (s.fault or "").startswith("watchdog"),
+                _tripped_after(t_fault),
                 EVENT_TIMEOUT_S,
                 after=max(0, mark - 50),
                 what="the watchdog's zero-cue state",
@@ -337,7 +341,7 @@ def router_restart(
             for service in ("sim", "optimiser", "guidance"):
                 t0 = time.monotonic()
                 with contextlib.suppress(Exception):
-                    get_config(rig.system.session, rig.keys.app, service, timeout_s=10.0)  # type: ignore[arg-type]
+                    get_config(rig.system.session, rig.keys.app, service, timeout_s=10.0)
                     replies[service] = round(time.monotonic() - t0, 3)
             result.figures["config_reply_s"] = replies
             result.check("config_queryables_answer_again", len(replies) == 3)
@@ -369,15 +373,31 @@ def _servo_after(servo: Stream[Any], t_from: float, t_to: float) -> tuple[int, i
     return len(chosen), sum(1 for m in chosen if any(v != 0.0 for v in m.as_vector()))
 
 
-def _api_fault(rig: Rig) -> str | None:
+def _api_fault(rig: Rig, attempts: int = 10) -> str | None:
+    """The guidance fault the front door shows (``GET /api/v1/state``), as the UI reads it; polled (with a
+    re-enable between reads, in case a watchdog trip of the loaded machine hides it) until it names the
+    missing target or ``attempts`` reads were made. None without a front door."""
     import httpx
+
+    from app.bus.schemas import GuidanceEnable, JsonCodec
 
     if rig.api_url is None:
         return None
-    with httpx.Client(base_url=rig.api_url, timeout=10.0) as client:
-        body = client.get("/api/v1/state", headers={"Authorization": f"Bearer {rig.api_tokens['observer']}"}).json()
-    guidance = body.get("guidance") or {}
-    return (guidance.get("message") or {}).get("fault")
+    fault = None
+    headers = {"Authorization": f"Bearer {rig.api_tokens['observer']}"}
+    with httpx.Client(base_url=rig.api_url, timeout=10.0, headers=headers) as client:
+        for _ in range(attempts):
+            body = client.get("/api/v1/state").json()
+            fault = ((body.get("guidance") or {}).get("message") or {}).get("fault")
+            if fault is not None and fault.startswith("no target"):
+                return str(fault)
+            rig.system.publish(
+                rig.keys.app.command("guidance_enable"),
+                JsonCodec(GuidanceEnable),
+                GuidanceEnable(stamp=time.time(), enabled=True),
+            )
+            time.sleep(0.3)
+    return None if fault is None else str(fault)
 
 
 def _wait_no_target(
@@ -415,7 +435,7 @@ def _wait_no_target(
 
 
 def _optimiser_case(
-    rig: Rig, result: ItemResult, case: str, inject: Callable[[], None], clear: Callable[[], None]
+    rig: Rig, result: ItemResult, case: str, inject: Callable[[], object], clear: Callable[[], object]
 ) -> None:
     from app.bus.cdr import WRENCH_STAMPED
     from app.bus.schemas import JsonCodec, NeedleNudge, Optimum
@@ -462,7 +482,7 @@ def _optimiser_case(
         ui = _api_fault(rig)
         result.figures[f"{prefix}front_door_state_fault"] = ui
         if rig.api_url is not None:
-            result.check(f"{prefix}ui_says_why", bool(ui) and ui.startswith("no target"))
+            result.check(f"{prefix}ui_says_why", ui is not None and ui.startswith("no target"))
     clear()
     if case != "kill":
         rig.system.publish(

@@ -74,7 +74,7 @@ def install(switch: FaultSwitch) -> None:
                 return update
             return WarmUpdate(_nan_descent(update.result), warm=update.warm)
 
-    service.global_optimise = global_optimise  # type: ignore[assignment]
+    service.global_optimise = global_optimise
     service.WarmOptimiser = FaultyWarmOptimiser  # type: ignore[misc]
 
 

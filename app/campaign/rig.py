@@ -34,9 +34,9 @@ from app.services.harness import HeadlessSystem
 from app.services.launcher import Launcher, service_command
 from app.services.settings import Settings
 
-__all__ = ["Rig", "RigOptions", "RouterProcess", "open_rig", "wait_tcp"]
+__all__ = ["RelayProcess", "Rig", "RigOptions", "RouterProcess", "open_rig", "wait_tcp"]
 
-START_TIMEOUT_S = 90.0  # process start, imports, kernel load, first global search on a loaded 2-core machine
+START_TIMEOUT_S = 180.0  # process start, imports, kernel load, first global search on a loaded 2-core machine
 EVENT_TIMEOUT_S = 30.0
 
 
@@ -53,7 +53,7 @@ class RigOptions:
     faulty_optimiser: bool = False
     api: bool = False
     dashboard: bool = False
-    sim_connect: str | None = None  # endpoint the simulator connects to instead of the router (a relay)
+    relay_sim: bool = False  # the simulator reaches the router through an impairment relay (app.campaign.relay)
 
 
 def wait_tcp(host: str, port: int, timeout_s: float) -> None:
@@ -71,6 +71,42 @@ def wait_tcp(host: str, port: int, timeout_s: float) -> None:
 
 def endpoint_port(endpoint: str) -> int:
     return int(endpoint.rsplit(":", 1)[1])
+
+
+class RelayProcess:
+    """:mod:`app.campaign.relay` as a child process: 127.0.0.1:``port`` relayed to ``upstream`` (HOST:PORT)."""
+
+    def __init__(self, port: int, upstream: str, log_path: Path) -> None:
+        self.port = port
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self._log = log_path.open("ab")
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "app.campaign.relay", "--listen", str(port), "--to", upstream],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+        )
+        assert self.process.stdout is not None
+        if self.process.stdout.readline().strip() != b"ready":
+            raise RuntimeError("the impairment relay did not start")
+
+    def set(self, *, delay_ms: float, loss: float, seed: int = 0) -> None:
+        """Change the impairment of both directions (takes effect for chunks read from now on)."""
+        assert self.process.stdin is not None and self.process.stdout is not None
+        self.process.stdin.write((json.dumps({"delay_ms": delay_ms, "loss": loss, "seed": seed}) + "\n").encode())
+        self.process.stdin.flush()
+        self.process.stdout.readline()  # its acknowledgement
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            assert self.process.stdin is not None
+            self.process.stdin.close()
+            try:
+                self.process.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(5.0)
+        self._log.close()
 
 
 class RouterProcess:
@@ -111,8 +147,9 @@ class Rig:
     probe: Probe
     log_dir: Path
     router: RouterProcess | None = None
+    relay: RelayProcess | None = None
     api_url: str | None = None
-    api_tokens: dict[str, str] = field(default_factory=dict)  # role -> token
+    api_tokens: dict[Any, str] = field(default_factory=dict)  # role -> token
     api_db: Path | None = None
     dashboard_port: int | None = None
 
@@ -234,7 +271,7 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
         scenario=opts.scenario,
         state_rate_hz=opts.state_rate_hz,
         stale_periods=opts.stale_periods,
-        guidance_mode=opts.guidance_mode,  # type: ignore[arg-type]
+        guidance_mode=opts.guidance_mode,
     )
     services = list(opts.services)
     extra_env: dict[str, str] = {}
@@ -259,9 +296,10 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
         extra_env["NEEDLEGUIDE_DASHBOARD_PORT"] = str(dashboard_port)
         services.append("dashboard")
 
+    via: dict[str, str] = {}
+
     def command(name: str, connect: str) -> list[str]:
-        if name == "sim" and opts.sim_connect is not None:
-            connect = opts.sim_connect
+        connect = via.get(name, connect)
         if name == "optimiser" and opts.faulty_optimiser:
             base = [sys.executable, "-m", "app.campaign.faulty_optimiser", "--connect", connect]
         else:
@@ -269,6 +307,10 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
         return _wrapped(base, logs / f"{name}.log")
 
     system = HeadlessSystem(settings, services=services, command=command)
+    relay = None
+    if opts.relay_sim:
+        relay = RelayProcess(free_tcp_port(), f"127.0.0.1:{endpoint_port(system.endpoint)}", logs / "relay.log")
+        via["sim"] = relay.endpoint
     router = None
     if opts.external_router:
         router = RouterProcess(system.endpoint, logs / "router.log")
@@ -289,7 +331,7 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
         if dashboard_port is not None:
             wait_tcp("127.0.0.1", dashboard_port, START_TIMEOUT_S)
         probe = Probe(system.session, system.counters)
-        rig = Rig(opts, system, probe, logs, router, api_url, tokens, db, dashboard_port)
+        rig = Rig(opts, system, probe, logs, router, relay, api_url, tokens, db, dashboard_port)
         try:
             yield rig
         finally:
@@ -298,5 +340,7 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
         system.stop()
         if router is not None:
             router.stop()
+        if relay is not None:
+            relay.stop()
         if temp is not None:
             temp.cleanup()

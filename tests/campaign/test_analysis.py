@@ -1,0 +1,73 @@
+"""The period counting of the campaign on synthetic guidance states (no bus)."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.bus.schemas import GuidanceState, LoopStats
+from app.campaign.analysis import cap_excess, seq_gaps, trip_after
+
+RATE_HZ = 1000.0
+CAP = 3.0
+
+
+def _state(
+    seq: int, stamp: float, *, force: float, input_stamp: float | None, fault: str | None = None
+) -> GuidanceState:
+    stats = LoopStats(latency_s=None, compute_s=0.0, loops=seq, deadline_misses=0, rejected=0, input_stamp=input_stamp)
+    return GuidanceState(
+        stamp=stamp, seq=seq, enabled=fault is None, fault=fault, wrench=(force, 0.0, 0.0, 0.0, 0.0, 0.0),
+        distance_m=0.01, force_cap_N=CAP, torque_cap_Nm=0.1, stats=stats,
+    )  # fmt: skip
+
+
+def _stream(last_sample_s: float, trip_after_periods: int, *, lost: tuple[int, ...] = ()) -> list[GuidanceState]:
+    """1 kHz states using samples stamped each period until ``last_sample_s``, then the same sample, then a
+    watchdog zero-cue state ``trip_after_periods`` periods after the last sample."""
+    states, seq = [], 0
+    t = last_sample_s - 0.010
+    while t <= last_sample_s + 1e-9:
+        states.append(_state(seq, t + 0.0003, force=1.0, input_stamp=t))
+        seq, t = seq + 1, t + 1e-3
+    for k in range(1, trip_after_periods):
+        states.append(_state(seq, last_sample_s + k * 1e-3 + 0.0003, force=1.0, input_stamp=last_sample_s))
+        seq += 1
+    states.append(
+        _state(
+            seq,
+            last_sample_s + trip_after_periods * 1e-3 + 0.0003,
+            force=0.0,
+            input_stamp=None,
+            fault="watchdog: stale",
+        )
+    )
+    return [s for s in states if s.seq not in lost]
+
+
+def test_periods_are_counted_from_the_stamps_of_the_last_used_sample() -> None:
+    states = _stream(100.0, 4)
+    trip = trip_after(states, t_fault=100.0005, rate_hz=RATE_HZ)
+    assert trip is not None and trip.engaged_before
+    assert trip.last_sample_age_periods == pytest.approx(4.3, abs=1e-6)
+    assert trip.periods_after_first_missing == pytest.approx(3.3, abs=1e-6)
+    assert trip.guidance_periods_on_last_sample == 4
+    assert trip.lost_before_trip == 0 and trip.nonzero_after_trip == 0
+
+
+def test_a_trip_before_the_fault_is_not_taken_for_the_reaction() -> None:
+    states = _stream(100.0, 4)
+    assert trip_after(states, t_fault=200.0, rate_hz=RATE_HZ) is None  # nothing tripped after t_fault
+
+
+def test_lost_states_are_reported_and_a_late_trip_shows() -> None:
+    states = _stream(100.0, 9, lost=(13,))
+    trip = trip_after(states, t_fault=100.0005, rate_hz=RATE_HZ)
+    assert trip is not None
+    assert trip.periods_after_first_missing == pytest.approx(8.3, abs=1e-6)
+    assert trip.lost_before_trip == 1
+
+
+def test_seq_gaps_and_cap_excess() -> None:
+    states = [_state(0, 1.0, force=1.0, input_stamp=1.0), _state(3, 1.0, force=CAP + 0.5, input_stamp=1.0)]
+    assert seq_gaps(states) == 2
+    assert cap_excess(states)[0] == pytest.approx(0.5)
