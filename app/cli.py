@@ -230,6 +230,7 @@ def _cmd_step_response(args: argparse.Namespace) -> None:
 
 
 SERVICE_MODULES = ("sim", "optimiser", "guidance", "grasp", "recorder", "api", "dashboard")
+FRONT_DOOR_START_S = 60.0  # `up` waits this long for the front door before printing where to go
 
 
 def _settings(args: argparse.Namespace) -> Any:
@@ -259,28 +260,36 @@ def _cmd_service(args: argparse.Namespace) -> None:
 
 
 def _cmd_up(args: argparse.Namespace) -> None:
-    from app.services.launcher import Launcher, services_for
+    from app.services.launcher import Launcher, plan_front_door, services_for
 
     settings = _settings(args)
-    services = list(services_for(settings))
-    extra_env: dict[str, str] = {}
-    links: dict[str, str] = {}
+    services = services_for(settings, headless=args.headless)
+    plan = None
     if not args.headless:
-        from app.api.settings import ApiSettings, generate_tokens, sign_in_links
+        from pydantic import ValidationError
 
-        # The embedded default, as Jupyter does: fresh tokens, one sign-in link per role.
-        api = ApiSettings()
-        tokens = api.tokens or generate_tokens()
-        extra_env["NEEDLEGUIDE_API_TOKENS"] = json.dumps({t: g.model_dump() for t, g in tokens.items()})
-        links = sign_in_links(api.model_copy(update={"tokens": tokens}))
-        services.append("api")
+        from app.api.settings import ApiSettings
+
+        try:
+            plan = plan_front_door(ApiSettings())
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            name = "_".join(map(str, err["loc"])).upper()
+            raise NeedleGuideError(f"setting NEEDLEGUIDE_API_{name}: {err['msg']}") from exc
+    extra_env = plan.env if plan is not None else {}
     launcher = Launcher(settings, services=services, listen=args.listen, router=args.router, extra_env=extra_env)
+    launcher.handle_signals()
     launcher.start()
     print(f"[needleguide] bus: {launcher.connect}  scenario: {settings.scenario}  (Ctrl-C stops all)", flush=True)
-    if links:
-        for role, link in links.items():
+    if plan is not None:
+        ready = launcher.wait_for_port(plan.port, FRONT_DOOR_START_S)
+        print(f"[needleguide] front door: {plan.url}" + ("" if ready else " (not answering yet)"), flush=True)
+        for role, link in plan.links.items():
             print(f"[needleguide]   sign in as {role}: {link}", flush=True)
-        print("[needleguide] the 3D dashboard joins once the front door proxies it (not yet)", flush=True)
+        if plan.links:
+            print("[needleguide] open a sign-in link in a browser; the 3D view is under /view/", flush=True)
+        else:
+            print("[needleguide] sign in with a token configured in NEEDLEGUIDE_API_TOKENS", flush=True)
     launcher.run()
 
 
@@ -403,8 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", default=None, metavar="ENDPOINT", help="zenoh router, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--scenario", default=None)
 
-    p = add("up", _cmd_up, "run the whole system: router, simulated dVRK, optimiser, guidance")
-    p.add_argument("--headless", action="store_true", help="no UI or API (the default until they exist)")
+    p = add("up", _cmd_up, "run the whole system: router, simulated dVRK, optimiser, guidance, dashboard, front door")
+    p.add_argument("--headless", action="store_true", help="no dashboard and no front door (the bus services only)")
     p.add_argument(
         "--profile", choices=["sim", "dvrk"], default=None, help="dvrk: a real dVRK behind zenoh-bridge-ros2dds"
     )

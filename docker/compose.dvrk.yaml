@@ -16,3 +16,7 @@ services:
     environment: { NEEDLEGUIDE_PROFILE: dvrk, NEEDLEGUIDE_ZENOH_CONFIG: /secrets/guidance.json5 }
   grasp:
     environment: { NEEDLEGUIDE_PROFILE: dvrk, NEEDLEGUIDE_ZENOH_CONFIG: /secrets/grasp.json5 }
+  dashboard:
+    environment: { NEEDLEGUIDE_PROFILE: dvrk, NEEDLEGUIDE_ZENOH_CONFIG: /secrets/dashboard.json5 }
+  api:
+    environment: { NEEDLEGUIDE_PROFILE: dvrk, NEEDLEGUIDE_ZENOH_CONFIG: /secrets/api.json5 }

@@ -18,7 +18,8 @@ from app.bus.keys import RobotKeys
 from app.bus.messages import JointStateMsg, Stamp
 from app.bus.session import free_tcp_port
 from app.cli import SERVICE_MODULES, build_parser
-from app.services.launcher import HEADLESS_SERVICES
+from app.services.launcher import services_for
+from app.services.settings import Settings
 
 DOCKER = Path(__file__).resolve().parents[1] / "docker"
 
@@ -41,11 +42,46 @@ def test_every_service_command_is_a_valid_invocation(file: str) -> None:
 
 def test_compose_runs_the_launchers_topology() -> None:
     services = _compose("compose.yaml")["services"]
-    assert {n for n, s in services.items() if s.get("command", [""])[0] == "service"} == set(HEADLESS_SERVICES)
+    commands = {n for n, s in services.items() if s.get("command", [""])[0] == "service"}
+    assert commands == set(services_for(Settings(), headless=False))  # `needleguide up`'s six services
     assert "router" in services
     dvrk = _compose("compose.dvrk.yaml")["services"]
     assert dvrk["sim"]["profiles"] == ["simulator-only"]  # no simulator next to a real robot
     assert "bridge" in dvrk
+
+
+def test_browsers_reach_only_the_front_door() -> None:
+    from app.api.settings import ApiSettings
+
+    services = _compose("compose.yaml")["services"]
+    api, dashboard = services["api"], services["dashboard"]
+    assert api["network_mode"] == "service:dashboard"  # the proxy reaches viser on 127.0.0.1 in one namespace
+    api_port = ApiSettings(port=int(api["environment"]["NEEDLEGUIDE_API_PORT"])).port
+    dashboard_port = int(dashboard["environment"]["NEEDLEGUIDE_DASHBOARD_PORT"])
+    assert int(api["environment"]["NEEDLEGUIDE_DASHBOARD_PORT"]) == dashboard_port
+    assert dashboard["ports"] == [f"127.0.0.1:{api_port}:{api_port}"]  # the front door, on the host's loopback
+    published = [p for s in services.values() for p in s.get("ports", [])]
+    assert not any(p.endswith(f":{dashboard_port}") for p in published)  # viser is never published
+    assert "ports" not in api  # a service in another's namespace publishes through it
+
+
+@pytest.mark.parametrize("file", ["compose.yaml", "compose.dvrk.yaml"])
+def test_every_service_environment_is_valid_settings(file: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from app.api.settings import ApiSettings
+
+    known = {f"NEEDLEGUIDE_{f.upper()}" for f in Settings.model_fields}
+    known |= {f"NEEDLEGUIDE_API_{f.upper()}" for f in ApiSettings.model_fields}
+    base = _compose("compose.yaml")["services"]
+    for name, service in _compose(file)["services"].items():
+        if name not in base or base[name].get("command", [""])[0] != "service":
+            continue
+        with monkeypatch.context() as env:
+            for key, value in {**base[name].get("environment", {}), **service.get("environment", {})}.items():
+                assert key in known, f"{file}: {name} sets {key}, which no setting reads"
+                env.setenv(key, str(value))
+            Settings()  # raises on a bad value
+            if name == "api":
+                ApiSettings()
 
 
 @pytest.mark.parametrize("file", ["router.json5", "client.json5"])

@@ -1,7 +1,8 @@
 """The REST front door: FastAPI app, routers under ``/api/v1``, bearer-token roles, training records.
 
 Owns: HTTP (authentication, roles, origin check, size and rate limits, validation of every value a
-browser sends), the training-records database (SQLite by default) and the pages of ``web/``. It sits on
+browser sends), the training-records database (SQLite by default), the pages of ``web/`` and the proxy to
+the 3D dashboard (:mod:`app.api.proxy`, the only way a browser reaches viser). It sits on
 the bus like any other client: it reads the optimiser, guidance and grasp services' messages, sends the
 documented commands, and computes nothing of its own beyond formatting (the cost map comes from
 :mod:`app.optimiser`, gain checks from :mod:`app.control`). Must not import viser or the services'

@@ -1,4 +1,5 @@
-"""``create_app(settings)``: the FastAPI front door; the Zenoh session and the records open in its lifespan."""
+"""``create_app(settings)``: the FastAPI front door; the Zenoh session, the records and the proxy to the 3D
+dashboard (:mod:`app.api.proxy`, on ``settings.dashboard_port``) open in its lifespan."""
 
 from __future__ import annotations
 
@@ -17,8 +18,9 @@ from app.api.context import ApiContext
 from app.api.costmaps import CostmapCache
 from app.api.handlers import install_handlers
 from app.api.middleware import BodySizeLimit, SecurityHeaders
+from app.api.proxy import ViewProxy
 from app.api.records import RecordsDB
-from app.api.routers import costmap, gains, grasp, health, pages, recordings, scenarios, sessions, state, stitch
+from app.api.routers import costmap, gains, grasp, health, pages, recordings, scenarios, sessions, state, stitch, view
 from app.api.settings import ApiSettings
 from app.bus.schemas import Optimum
 from app.services.settings import Settings
@@ -63,9 +65,11 @@ def _lifespan(settings: Settings, api: ApiSettings) -> Callable[[FastAPI], Abstr
         bus.on_taken.append(ctx.attempts.on_taken)
         bus.on_outcome.append(ctx.attempts.on_outcome)
         app.state.ctx = ctx
+        app.state.view_proxy = view_proxy = ViewProxy(port=settings.dashboard_port, timeout_s=api.dashboard_timeout_s)
         try:
             yield
         finally:
+            await view_proxy.aclose()
             bus.close()
             session.close()
             db.close()
@@ -89,6 +93,7 @@ def create_app(settings: Settings, api: ApiSettings | None = None) -> FastAPI:
     for module in (health, state, scenarios, gains, grasp, stitch, sessions, costmap, recordings):
         app.include_router(module.router, prefix=API_PREFIX)
     app.include_router(pages.router)
+    app.include_router(view.router)
     static = api.web_dir / "static"
     if static.is_dir():
         app.mount("/static", StaticFiles(directory=static), name="static")

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from fastapi import Request
+from starlette.requests import HTTPConnection
 
 from app.api.errors import BadOrigin, Forbidden, TooManyRequests, Unauthorized
 from app.api.settings import ApiSettings, Role, TokenGrant
@@ -53,7 +54,7 @@ class TokenTable:
         return found
 
 
-def _token_of(request: Request) -> tuple[str, Source] | None:
+def _token_of(request: HTTPConnection) -> tuple[str, Source] | None:
     header = request.headers.get("authorization")
     if header is not None:
         scheme, _, value = header.partition(" ")
@@ -65,8 +66,8 @@ def _token_of(request: Request) -> tuple[str, Source] | None:
     return None
 
 
-def authenticate(request: Request, table: TokenTable) -> Principal:
-    """The principal of ``request``; :class:`Unauthorized` without a valid token."""
+def authenticate(request: HTTPConnection, table: TokenTable) -> Principal:
+    """The principal of an HTTP request or websocket upgrade; :class:`Unauthorized` without a valid token."""
     found = _token_of(request)
     if found is None:
         raise Unauthorized("a token is required: Authorization: Bearer <token> (or the sign-in link)")

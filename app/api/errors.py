@@ -6,6 +6,7 @@ from app.errors import NeedleGuideError
 
 __all__ = [
     "ApiError",
+    "BadGateway",
     "BadOrigin",
     "Conflict",
     "Forbidden",
@@ -60,6 +61,12 @@ class ServiceUnavailable(ApiError):
     """A service the request needs is not on the bus."""
 
     status = 503
+
+
+class BadGateway(ApiError):
+    """A process the front door proxies (the 3D dashboard) is not running or broke the connection."""
+
+    status = 502
 
 
 class UpstreamTimeout(ApiError):

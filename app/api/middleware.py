@@ -82,7 +82,7 @@ class BodySizeLimit:
 
 
 class SecurityHeaders:
-    """nosniff, no framing, no referrer, no caching; a strict CSP on HTML pages."""
+    """nosniff, no framing, no referrer, no caching; a strict CSP on HTML pages that bring none of their own."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -97,8 +97,10 @@ class SecurityHeaders:
             if message["type"] == "http.response.start":
                 headers: list[Any] = list(message.get("headers", []))
                 headers.extend(_SECURITY_HEADERS)
-                content_type = dict(headers).get(b"content-type", b"")
-                if content_type.startswith(b"text/html") and not docs:
+                names = dict(headers)
+                content_type = names.get(b"content-type", b"")
+                own_csp = b"content-security-policy" in names  # e.g. the proxied 3D view's (app.api.proxy)
+                if content_type.startswith(b"text/html") and not docs and not own_csp:
                     headers.append(_PAGE_CSP)
                 message = {**message, "headers": headers}
             await send(message)

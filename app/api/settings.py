@@ -37,7 +37,12 @@ class ApiSettings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="NEEDLEGUIDE_API_", extra="forbid", frozen=True)
 
-    port: int = Field(default=DEFAULT_PORT, ge=1, le=65535, description="TCP port on 127.0.0.1")
+    host: str = Field(
+        default="127.0.0.1",
+        pattern=r"^[0-9A-Za-z.:\-]{1,253}$",
+        description="address to bind; only a container that publishes the port on the host's loopback sets 0.0.0.0",
+    )
+    port: int = Field(default=DEFAULT_PORT, ge=1, le=65535, description="TCP port")
     tokens: dict[str, TokenGrant] = Field(default_factory=dict, description="token -> role and user")
     database_url: str = Field(default="sqlite:///records/needleguide.sqlite3", description="sqlite:///PATH")
     allowed_origins: list[str] = Field(
@@ -53,6 +58,9 @@ class ApiSettings(BaseSettings):
     accept_timeout_s: float = Field(default=5.0, gt=0.0, le=60.0, description="wait for grasp/taken")
     stitch_timeout_s: float = Field(default=30.0, gt=0.0, le=300.0, description="wait for stitch/outcome")
     confirm_timeout_s: float = Field(default=3.0, gt=0.0, le=30.0, description="wait for a service to confirm")
+    dashboard_timeout_s: float = Field(
+        default=10.0, gt=0.0, le=60.0, description="wait for the proxied 3D dashboard to answer (else 504)"
+    )
     costmap_max_grid: int = Field(default=128, ge=2, le=256)
     costmap_cache_size: int = Field(default=8, ge=1, le=64)
 

@@ -7,30 +7,74 @@ exits is restarted (with a back-off that grows to ``MAX_BACKOFF_S`` if it keeps 
 running, and every restart is printed. With ``router=`` the services connect to a standard Zenoh
 router (``zenohd`` or the ``eclipse/zenoh`` image) instead and nothing else changes. Ctrl-C (or
 SIGTERM) stops everything: SIGTERM to each child, SIGKILL after ``STOP_TIMEOUT_S``.
+
+Unless headless, the system also runs the 3D dashboard (viser, on 127.0.0.1 only) and the front door
+(``api``), the one address a browser opens: it proxies the dashboard under ``/view/``. On the embedded
+default (no tokens configured) :func:`plan_front_door` makes one fresh token per role, hands them to the
+``api`` child as ``NEEDLEGUIDE_API_TOKENS`` and gives the sign-in links to print, as Jupyter does.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from app.services.settings import DEFAULT_ROUTER, Settings
 
-__all__ = ["HEADLESS_SERVICES", "Launcher", "ManagedService", "service_command", "services_for"]
+if TYPE_CHECKING:
+    from app.api.settings import ApiSettings
+
+__all__ = [
+    "HEADLESS_SERVICES",
+    "UI_SERVICES",
+    "FrontDoorPlan",
+    "Launcher",
+    "ManagedService",
+    "plan_front_door",
+    "service_command",
+    "services_for",
+]
 
 HEADLESS_SERVICES: tuple[str, ...] = ("sim", "optimiser", "guidance", "grasp")
+UI_SERVICES: tuple[str, ...] = ("dashboard", "api")  # the 3D scene, and the front door that proxies it
 
 
-def services_for(settings: Settings) -> tuple[str, ...]:
-    """The headless services of a profile: a real dVRK (``dvrk``) brings its own arms, so no simulator."""
-    return HEADLESS_SERVICES if settings.profile == "sim" else tuple(s for s in HEADLESS_SERVICES if s != "sim")
+def services_for(settings: Settings, *, headless: bool = True) -> tuple[str, ...]:
+    """The services of a profile: a real dVRK (``dvrk``) brings its own arms, so no simulator; UI unless headless."""
+    services = HEADLESS_SERVICES if settings.profile == "sim" else tuple(s for s in HEADLESS_SERVICES if s != "sim")
+    return services if headless else services + UI_SERVICES
+
+
+@dataclass(frozen=True)
+class FrontDoorPlan:
+    """Where the browser goes: the front door's address, the sign-in links, and the ``api`` child's environment."""
+
+    url: str  # http://127.0.0.1:PORT/
+    port: int
+    links: dict[str, str]  # role -> sign-in link; empty when the tokens come from configuration
+    env: dict[str, str]  # NEEDLEGUIDE_API_TOKENS when the tokens were generated here
+
+
+def plan_front_door(api: ApiSettings) -> FrontDoorPlan:
+    """The front door of ``api``; with no tokens configured (the embedded default), one fresh token per role."""
+    from app.api.settings import generate_tokens, sign_in_links
+
+    url = f"http://127.0.0.1:{api.port}/"
+    if api.tokens:  # configured tokens stay in the configuration, never in the terminal
+        return FrontDoorPlan(url=url, port=api.port, links={}, env={})
+    tokens = generate_tokens()
+    env = {"NEEDLEGUIDE_API_TOKENS": json.dumps({token: grant.model_dump() for token, grant in tokens.items()})}
+    links = sign_in_links(api.model_copy(update={"tokens": tokens}))
+    return FrontDoorPlan(url=url, port=api.port, links=links, env=env)
 
 
 MIN_BACKOFF_S = 0.5
@@ -129,11 +173,27 @@ class Launcher:
                     service.restarts += 1 if service.exit_codes else 0
                     self._spawn(service)
 
-    def run(self, poll_s: float = 0.1) -> None:
-        """Supervise until :meth:`stop` is called or SIGINT/SIGTERM arrives (main thread only)."""
+    def wait_for_port(self, port: int, timeout_s: float, *, host: str = "127.0.0.1", poll_s: float = 0.1) -> bool:
+        """Supervise until something accepts TCP on ``host:port`` (True), or ``timeout_s`` passes or stop (False)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not self.stop_event.is_set():
+            try:
+                with socket.create_connection((host, port), timeout=poll_s):
+                    return True
+            except OSError:
+                self.supervise_once()
+                self.stop_event.wait(poll_s)
+        return False
+
+    def handle_signals(self) -> None:
+        """From now on SIGINT/SIGTERM (Ctrl-C) ask the launcher to stop (main thread only; else nothing)."""
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: self.stop_event.set())
+
+    def run(self, poll_s: float = 0.1) -> None:
+        """Supervise until :meth:`stop` is called or SIGINT/SIGTERM arrives (main thread only)."""
+        self.handle_signals()
         while not self.stop_event.wait(poll_s):
             self.supervise_once()
         self.stop()

@@ -46,6 +46,9 @@ class Settings(BaseSettings):
     zenoh_config: str | None = Field(
         default=None, description="JSON5 base config (TLS, credentials), e.g. docker/zenoh/client.json5"
     )
+    dashboard_port: int = Field(
+        default=8080, ge=1, le=65535, description="port of the 3D dashboard (viser) on 127.0.0.1 the front door proxies"
+    )
 
     @field_validator("connect")
     @classmethod

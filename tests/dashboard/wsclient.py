@@ -13,13 +13,25 @@ from websockets.sync.client import ClientConnection, connect
 
 
 class RawClient:
-    """Connects like the viser page (its subprotocol), drains what the server sends, sends what we say."""
+    """Connects like the viser page (its subprotocol), drains what the server sends, sends what we say.
 
-    def __init__(self, port: int, *, headers: dict[str, str] | None = None, query: str = "") -> None:
+    ``path`` and ``origin`` let it connect as a browser does through the front door (``/view``, its Origin).
+    """
+
+    def __init__(
+        self,
+        port: int,
+        *,
+        headers: dict[str, str] | None = None,
+        query: str = "",
+        path: str = "/",
+        origin: str | None = None,
+    ) -> None:
         self.ws: ClientConnection = connect(
-            f"ws://127.0.0.1:{port}/{query}",
+            f"ws://127.0.0.1:{port}{path}{query}",
             subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
             additional_headers=headers or {},
+            origin=origin,  # type: ignore[arg-type]
             max_size=None,
         )
         self.received = 0

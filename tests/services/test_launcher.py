@@ -92,3 +92,29 @@ def test_unknown_service_and_bad_endpoint_are_refused_by_the_cli(capsys) -> None
     assert exc.value.code == 2
     assert main(["service", "sim", "--connect", "nowhere"]) == 2
     assert "not explicit" in capsys.readouterr().err
+
+
+def test_up_without_headless_adds_the_dashboard_and_the_front_door() -> None:
+    from app.services.launcher import UI_SERVICES, services_for
+
+    assert services_for(Settings()) == ("sim", "optimiser", "guidance", "grasp")
+    assert services_for(Settings(), headless=False) == ("sim", "optimiser", "guidance", "grasp", *UI_SERVICES)
+    assert UI_SERVICES == ("dashboard", "api")
+    assert "sim" not in services_for(Settings(profile="dvrk"), headless=False)  # a real dVRK: no simulator
+
+
+def test_the_embedded_front_door_gets_one_fresh_token_per_role(monkeypatch: pytest.MonkeyPatch) -> None:
+    from app.api.settings import ApiSettings, generate_tokens
+    from app.services.launcher import plan_front_door
+
+    plan = plan_front_door(ApiSettings(port=18470))
+    assert plan.url == "http://127.0.0.1:18470/"
+    assert set(plan.links) == {"trainee", "supervisor", "observer"}
+    monkeypatch.setenv("NEEDLEGUIDE_API_TOKENS", plan.env["NEEDLEGUIDE_API_TOKENS"])
+    child = ApiSettings()  # what the api process reads from the environment the launcher gives it
+    for role, link in plan.links.items():
+        token = link.removeprefix("http://127.0.0.1:18470/?token=")
+        assert child.tokens[token].role == role
+    assert plan_front_door(ApiSettings(port=18470)).links != plan.links  # fresh every time
+    configured = plan_front_door(ApiSettings(tokens=generate_tokens()))
+    assert configured.links == {} and configured.env == {}  # configured tokens are never printed

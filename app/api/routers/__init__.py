@@ -1,4 +1,4 @@
-"""One router per resource of ``/api/v1`` (and the pages of ``web/``)."""
+"""One router per resource of ``/api/v1`` (and the pages of ``web/``, and the proxied 3D view ``/view/``)."""
 
 from app.api.routers import (
     costmap,
@@ -11,6 +11,7 @@ from app.api.routers import (
     sessions,
     state,
     stitch,
+    view,
 )
 
 __all__ = [
@@ -24,4 +25,5 @@ __all__ = [
     "sessions",
     "state",
     "stitch",
+    "view",
 ]

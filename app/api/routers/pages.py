@@ -12,6 +12,7 @@ import string
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated
+from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, Request
 from fastapi.openapi.docs import get_swagger_ui_html
@@ -20,23 +21,24 @@ from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Resp
 from app.api.auth import COOKIE_NAME, Principal, authenticate
 from app.api.context import ApiContext
 from app.api.deps import Ctx, context
+from app.api.proxy import VIEW_PREFIX
 from app.api.records import AttemptRecord
 
 router = APIRouter(tags=["pages"], include_in_schema=False)
 
 VIEWS = {  # role -> (title, href, what it is for)
     "trainee": [
-        ("3D guidance view", "/dashboard/", "drive the simulated master, feel the pull, accept the grasp"),
+        ("3D guidance view", f"{VIEW_PREFIX}/", "drive the simulated master, feel the pull, accept the grasp"),
         ("Cost map", "/api/v1/costmap.png", "H(n, alpha) of the current scenario"),
         ("My sessions", "/sessions", "your attempts, with CSV export"),
     ],
     "supervisor": [
-        ("3D guidance view", "/dashboard/", "the live scene, gains and scenario controls"),
+        ("3D guidance view", f"{VIEW_PREFIX}/", "the live scene, gains and scenario controls"),
         ("Session history", "/sessions", "every trainee's attempts, with CSV export"),
         ("API documentation", "/docs", "every endpoint of /api/v1"),
     ],
     "observer": [
-        ("3D guidance view", "/dashboard/", "watch the live scene (read only)"),
+        ("3D guidance view", f"{VIEW_PREFIX}/", "watch the live scene (read only)"),
         ("Session history", "/sessions", "every trainee's attempts"),
     ],
 }
@@ -79,20 +81,24 @@ def _cell(record: AttemptRecord, name: str) -> str:
     return html.escape(str(value))
 
 
-def _signed_in(request: Request, ctx: ApiContext) -> Response | None:
-    """A redirect that stores the sign-in link's token in a cookie, or None if there is none to store."""
+def sign_in_redirect(request: Request, ctx: ApiContext) -> Response | None:
+    """A redirect that stores the sign-in link's token in a cookie, or None if there is none to store.
+
+    The redirect goes to the same path with the rest of the query (the 3D view's page reads its own options there).
+    """
     token = request.query_params.get("token")
     if token is None:
         return None
     authenticate(request, ctx.tokens)  # 401 for a bad link, before any cookie is set
-    response = RedirectResponse(request.url.path, status_code=303)
+    rest = urlencode([(k, v) for k, v in request.query_params.multi_items() if k != "token"])
+    response = RedirectResponse(request.url.path + (f"?{rest}" if rest else ""), status_code=303)
     response.set_cookie(COOKIE_NAME, token, httponly=True, samesite="strict", path="/")
     return response
 
 
 @router.get("/", response_class=HTMLResponse)
 def landing(request: Request, ctx: Ctx) -> Response:
-    if (redirect := _signed_in(request, ctx)) is not None:
+    if (redirect := sign_in_redirect(request, ctx)) is not None:
         return redirect
     who = _page_principal(request)
     views = "\n".join(
@@ -107,7 +113,7 @@ def landing(request: Request, ctx: Ctx) -> Response:
 
 @router.get("/sessions", response_class=HTMLResponse)
 def session_history(request: Request, ctx: Ctx) -> Response:
-    if (redirect := _signed_in(request, ctx)) is not None:
+    if (redirect := sign_in_redirect(request, ctx)) is not None:
         return redirect
     who = _page_principal(request)
     trainee = who.user if who.role == "trainee" else None
@@ -137,4 +143,4 @@ def openapi(request: Request, _who: Annotated[Principal, Depends(_page_principal
     return JSONResponse(request.app.openapi())
 
 
-__all__ = ["router"]
+__all__ = ["router", "sign_in_redirect"]
