@@ -54,6 +54,15 @@ class MasterSlaveMapping:
         if not (math.isfinite(self.scale) and 0.0 < self.scale <= 10.0):
             raise InvalidGuidanceInput(f"scale must be in (0, 10], got {self.scale!r} (dVRK uses 0.2–0.5)")
 
+    @classmethod
+    def latched(cls, T_mtmbase_mtmtip: Array, T_psmbase_psmtip: Array, scale: float) -> MasterSlaveMapping:
+        """Eq. (18) latched so that the MTM pose now maps to the PSM pose now: R_align = I,
+        R_c = R_mtm R_psm^T, p_c = p_mtm - R_c p_psm / scale (what teleoperation latches when it starts
+        following, seen from outside: from the two measured poses)."""
+        R_c = T_mtmbase_mtmtip[:3, :3] @ T_psmbase_psmtip[:3, :3].T
+        p_c = T_mtmbase_mtmtip[:3, 3] - R_c @ T_psmbase_psmtip[:3, 3] / scale
+        return cls(R_c, p_c, np.eye(3), scale)
+
     def mtm_from_psm(self, T_psmbase_psmtip: Array) -> Array:
         """T_mtmbase_mtmtip, the desired MTM pose of eq. (18), from a PSM tool pose."""
         T = np.eye(4)

@@ -14,17 +14,21 @@ import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 
-from app.bus.schemas import AcceptGrasp, Gains, GuidanceEnable, Payload, Reset, Scenario
+import numpy as np
+from numpy.typing import ArrayLike
+
+from app.bus.schemas import AcceptGrasp, Gains, GuidanceEnable, Payload, Reset, Scenario, SimHand
 from app.control.errors import InvalidGain
 from app.control.gains import ImpedanceGains
 from app.control.safety import SafetyLimits
 from app.dashboard.errors import DashboardError, PermissionRefused
 from app.dashboard.gains_form import derived, validated_gains
+from app.dashboard.hand import needle_nudge, sim_hand
 from app.dashboard.roles import Role, check_permission
 
 __all__ = ["CommandHandlers", "Outcome", "Publish"]
 
-Publish = Callable[[str, Payload], None]  # (command name, payload)
+Publish = Callable[[str, Payload], None]  # (command name, or "hand" for needleguide/sim/hand; payload)
 _SCENARIO_NAME = re.compile(r"[A-Za-z0-9_\-]{1,64}")
 
 
@@ -46,6 +50,10 @@ class CommandHandlers:
     refused: int = 0
     last_refusal: str | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def refuse(self, reason: str) -> Outcome:
+        """Count and return a refusal decided elsewhere (a malformed gizmo pose, a gizmo of another client)."""
+        return self._refuse(reason)
 
     def _refuse(self, reason: str) -> Outcome:
         with self._lock:
@@ -118,3 +126,34 @@ class CommandHandlers:
             return Outcome(True, f"scenario {name} requested")
 
         return self._run(role, "set_scenario", body)
+
+    # ------------------------------------------------------------------ what the trainee touches
+    def drive_hand(self, role: Role, T_mtmbase_mtmtip: ArrayLike) -> Outcome:
+        """Send the simulated hand to an MTM tip pose (MTM base frame): ``needleguide/sim/hand``."""
+
+        def body() -> Outcome:
+            T = np.asarray(T_mtmbase_mtmtip, dtype=float)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise DashboardError("the MTM target must be a finite 4x4 transform")
+            self.publish("hand", sim_hand(T))
+            return Outcome(True, "hand on the master")
+
+        return self._run(role, "drive", body)
+
+    def release_hand(self, role: Role) -> Outcome:
+        """The simulated hand lets go of the master (``SimHand`` with no target)."""
+
+        def body() -> Outcome:
+            self.publish("hand", SimHand(stamp=time.time()))
+            return Outcome(True, "let go of the master")
+
+        return self._run(role, "drive", body)
+
+    def nudge_needle(self, role: Role, translation_m: ArrayLike, rotation_rad: ArrayLike) -> Outcome:
+        """Move the simulated needle (world axes): ``needleguide/command/needle_nudge``; the optimiser follows."""
+
+        def body() -> Outcome:
+            self.publish("needle_nudge", needle_nudge(translation_m, rotation_rad))
+            return Outcome(True, "needle moved: the optimiser re-optimises")
+
+        return self._run(role, "move_needle", body)

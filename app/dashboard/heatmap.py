@@ -1,13 +1,16 @@
 """The cost map as a 2-D image: n across (tail left, tip right), alpha up; z*, alternatives, current grasp.
 
 Cells are ``cell_px`` square; infeasible cells are red with dark diagonal hatching so they read as "no"
-even without colour. Markers: z* a white ring, each alternative a small white square, the current grasp
-(the tool projected onto the manifold) a cyan cross. A colour bar on the right runs from H_min (bottom)
-to H_max (top).
+even without colour. Markers: the optimisation path (the iterates of the descent that found z*, the
+optimum's ``history``) as magenta dots joined cell to cell, z* a white ring, each alternative a small
+white square, the current grasp (the tool projected onto the manifold) a cyan cross. The path is placed
+at its exact (n, alpha), not snapped to cells, so a descent within one cell still shows. A colour bar on
+the right runs from H_min (bottom) to H_max (top).
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -17,9 +20,10 @@ from numpy.typing import ArrayLike
 from app.dashboard.colors import CostGrid, CostScale, cost_array, ramp
 from app.kinematics.se3 import Array
 
-__all__ = ["CURRENT_RGB", "OPTIMUM_RGB", "HeatMap", "heat_map"]
+__all__ = ["CURRENT_RGB", "OPTIMUM_RGB", "PATH_RGB", "HeatMap", "heat_map"]
 
 OPTIMUM_RGB = (255, 255, 255)
+PATH_RGB = (255, 60, 220)
 CURRENT_RGB = (0, 230, 255)
 _HATCH_RGB = (90, 10, 10)
 _BAR_PX = 10
@@ -42,6 +46,14 @@ class HeatMap:
         j = int(np.argmin(np.abs(self.alpha - alpha)))
         half = self.cell_px // 2
         return (len(self.alpha) - 1 - j) * self.cell_px + half, i * self.cell_px + half
+
+    def exact_pixel_of(self, z: ArrayLike) -> tuple[int, int]:
+        """(row, col) of z = [n, alpha] placed linearly between the cell centres (clipped to the map)."""
+        n, alpha = np.asarray(z, dtype=float)
+        i = float(np.interp(n, self.n, np.arange(len(self.n)))) if len(self.n) > 1 else 0.0
+        j = float(np.interp(alpha, self.alpha, np.arange(len(self.alpha)))) if len(self.alpha) > 1 else 0.0
+        half = self.cell_px / 2.0
+        return round((len(self.alpha) - 1 - j) * self.cell_px + half), round(i * self.cell_px + half)
 
 
 def _paint(image: Array, row: int, col: int, offsets: Sequence[tuple[int, int]], rgb: tuple[int, int, int]) -> None:
@@ -69,6 +81,7 @@ def heat_map(
     z_star: ArrayLike | None = None,
     alternatives: Sequence[ArrayLike] = (),
     current: ArrayLike | None = None,
+    path: Sequence[ArrayLike] = (),
     cell_px: int = 6,
     scale: CostScale | None = None,
 ) -> HeatMap:
@@ -92,6 +105,13 @@ def heat_map(
     bar = np.repeat(ramp(np.linspace(1.0, 0.0, rows))[:, None, :], _BAR_PX, axis=1)
     image = np.concatenate((body, np.zeros((rows, _GAP_PX, 3), np.uint8), bar), axis=1)
     out = HeatMap(image, feasible, scale, n_arr, a_arr, cell_px)
+    points = [out.exact_pixel_of(z) for z in path]
+    for (r0, c0), (r1, c1) in itertools.pairwise(points):
+        steps = max(abs(r1 - r0), abs(c1 - c0), 1)
+        line = [(round(r0 + (r1 - r0) * k / steps) - r0, round(c0 + (c1 - c0) * k / steps) - c0) for k in range(steps)]
+        _paint(image, r0, c0, line, PATH_RGB)
+    for r, c in points:
+        _paint(image, r, c, [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if abs(dr) + abs(dc) < 2], PATH_RGB)
     for z_alt in alternatives:
         r, c = out.pixel_of(z_alt)
         _paint(image, r, c, [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)], OPTIMUM_RGB)

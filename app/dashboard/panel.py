@@ -23,7 +23,13 @@ from app.dashboard.roles import PERMISSIONS, Action, Role
 
 __all__ = ["ClientPanel"]
 
-_BUTTONS = frozenset({"accept", "reset", "apply_gains"})
+_BUTTONS = frozenset({"accept", "reset", "apply_gains", "let_go"})
+_DRIVE_HELP = (
+    "Drag the **gizmo at the tool**: it is your hand on the simulated master (eq. 18 maps it to the MTM), so "
+    "with guidance on you feel, and see, the pull towards z*: the tool settles between your gizmo and the "
+    "optimum. Keys (also in the command palette, Ctrl/Cmd+K): **J/L** x, **I/K** y, **U/O** z of the tool, 1 mm "
+    "each. The smaller gizmo at the needle moves the needle; the optimum and the cost map follow."
+)
 _SYMBOL = {"mass": "M", "stiffness": "K_p", "damping": "K_d"}
 
 
@@ -39,11 +45,13 @@ class ClientPanel:
         scenarios: Sequence[str],
         scenario: str,
         role_for_client: Callable[[int | None], Role],
+        let_go: Callable[[Role, int | None], Outcome] | None = None,
     ) -> None:
         self.client = client
         self.role = role
         self.handlers = handlers
         self._role_for = role_for_client
+        self._let_go = let_go
         self._lock = threading.Lock()
         self.inputs: dict[str, Any] = {}
         self.committed: dict[str, object] = {}
@@ -56,6 +64,10 @@ class ClientPanel:
             self._add("guidance", gui.add_checkbox("Guidance on", False, disabled="guidance_enable" not in allowed))
             self._add("accept", gui.add_button("Accept grasp", disabled="accept_grasp" not in allowed))
             self._add("reset", gui.add_button("Reset", disabled="reset" not in allowed))
+        if "drive" in allowed:
+            with gui.add_folder("Drive (your hand on the master)"):
+                gui.add_markdown(_DRIVE_HELP)
+                self._add("let_go", gui.add_button("Let go of the master"))
         with gui.add_folder("Gains (eq. 22)"):
             form = form_from_gains(handlers.gains)
             for name, (quantity, group, unit) in FIELDS.items():
@@ -87,9 +99,13 @@ class ClientPanel:
     def _action_of(self, name: str) -> Action:
         if name in FIELDS or name == "apply_gains":
             return "set_gains"
-        return {"guidance": "guidance_enable", "accept": "accept_grasp", "reset": "reset", "scenario": "set_scenario"}[
-            name
-        ]  # type: ignore[return-value]
+        return {
+            "guidance": "guidance_enable",
+            "accept": "accept_grasp",
+            "reset": "reset",
+            "scenario": "set_scenario",
+            "let_go": "drive",
+        }[name]  # type: ignore[return-value]
 
     def _sender_role(self, event: Any) -> Role:
         # The sender, not the owner, decides: a message from another connection gets that one's role.
@@ -122,6 +138,7 @@ class ClientPanel:
             "reset": lambda: self.handlers.reset(role),
             "apply_gains": lambda: self._apply_gains(role),
             "scenario": lambda: self.handlers.set_scenario(role, handle.value),
+            "let_go": lambda: self._release(role, getattr(event, "client_id", None)),
         }[name]()
         if outcome.ok:
             with self._lock:
@@ -157,8 +174,17 @@ class ClientPanel:
             f"zeta = {d.damping_ratio['trans']:.2f} / {d.damping_ratio['rot']:.2f} (trans / rot)"
         )
 
+    def _release(self, role: Role, client_id: int | None) -> Outcome:
+        if self._let_go is None:
+            return Outcome(False, "this dashboard has no hand to let go")
+        return self._let_go(role, client_id)
+
     def _show(self, outcome: Outcome) -> None:
         self.status.content = ("" if outcome.ok else "**Refused:** ") + outcome.message
+
+    def show(self, outcome: Outcome) -> None:
+        """Show an outcome decided elsewhere (a gizmo or jog refusal) to this client only."""
+        self._show(outcome)
 
     def sync_guidance(self, enabled: bool) -> None:
         """Show the guidance service's own on/off state (called from the tick thread)."""

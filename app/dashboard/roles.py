@@ -9,8 +9,12 @@ parameter of the websocket URL (for local development without the front door), a
 connection opens, and is fixed for the life of the connection. The dashboard itself binds only to
 127.0.0.1; it trusts the front door, not the browser.
 
-Permissions are data (:data:`PERMISSIONS`): trainee drives (guidance on/off, accept, reset); the
-supervisor also sets gains and changes the scenario; the observer sees everything and changes nothing.
+Permissions are data (:data:`PERMISSIONS`): trainee drives (the hand on the simulated master, guidance
+on/off, accept, reset) and may move the simulated needle; the supervisor also sets gains and changes
+the scenario; the observer sees everything and changes nothing. Moving the needle stands in for the
+needle moving in the tissue (the sim plays the tracker); it is given to the trainee too because
+watching z* and the cost map follow the needle is part of the training, and the records compare each
+grasp with the optimum for the needle where it was, so it cannot flatter an attempt.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ __all__ = [
 ROLE_HEADER = "X-NeedleGuide-Role"
 ROLE_QUERY = "role"
 
-Action = Literal["accept_grasp", "guidance_enable", "reset", "set_gains", "set_scenario"]
+Action = Literal["accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "set_gains", "set_scenario"]
 
 
 class Role(StrEnum):
@@ -46,8 +50,10 @@ class Role(StrEnum):
 
 
 PERMISSIONS: Mapping[Role, frozenset[Action]] = {
-    Role.TRAINEE: frozenset({"accept_grasp", "guidance_enable", "reset"}),
-    Role.SUPERVISOR: frozenset({"accept_grasp", "guidance_enable", "reset", "set_gains", "set_scenario"}),
+    Role.TRAINEE: frozenset({"accept_grasp", "drive", "guidance_enable", "move_needle", "reset"}),
+    Role.SUPERVISOR: frozenset(
+        {"accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "set_gains", "set_scenario"}
+    ),
     Role.OBSERVER: frozenset(),
 }
 

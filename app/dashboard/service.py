@@ -4,7 +4,9 @@ Zenoh callbacks only store the newest message of each key (:class:`~app.bus.sess
 thread paced at ``rate_hz`` (60 Hz by default, >= 30 Hz required) reads them and updates the shared
 scene (:class:`~app.dashboard.painter.ScenePainter`), so a burst of 1 kHz state never reaches viser
 and the scene never waits on the bus. GUI callbacks run on viser's threads and publish commands
-through :class:`~app.dashboard.commands.CommandHandlers` after the role and value checks.
+through :class:`~app.dashboard.commands.CommandHandlers` after the role and value checks; the gizmos a
+trainee drags and the jog keys are :class:`~app.dashboard.driving.DriveControls` (per client, per role),
+the live plots :class:`~app.dashboard.plots.LivePlots` (redrawn from the tick, rate-limited).
 
 Port: ``NEEDLEGUIDE_DASHBOARD_PORT`` (default 8080), or ``port=`` to :func:`main`. viser moves to the
 next port when one is taken; the dashboard refuses that instead (the front door proxies a fixed port).
@@ -26,7 +28,8 @@ from app.bus.cdr import JOINT_STATE, POSE_STAMPED
 from app.bus.messages import JointStateMsg, PoseMsg
 from app.bus.schemas import Costmap, GraspTaken, GuidanceState, JsonCodec, Optimum, Payload, StitchOutcome
 from app.bus.session import EVENT, Latest, TypedPublisher, declare_latest, declare_publisher
-from app.dashboard.commands import CommandHandlers
+from app.dashboard.commands import CommandHandlers, Outcome
+from app.dashboard.driving import DriveControls
 from app.dashboard.errors import DashboardError
 from app.dashboard.force import force_arrow
 from app.dashboard.heatmap import heat_map
@@ -34,6 +37,7 @@ from app.dashboard.instrument import InstrumentGeometry, instrument_geometry
 from app.dashboard.lockdown import refuse_share_links
 from app.dashboard.painter import ScenePainter
 from app.dashboard.panel import ClientPanel
+from app.dashboard.plots import LivePlots
 from app.dashboard.roles import Role, role_of
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import transform_inverse
@@ -48,7 +52,7 @@ DEFAULT_PORT = 8080
 PORT_ENV = "NEEDLEGUIDE_DASHBOARD_PORT"
 DEFAULT_RATE_HZ = 60.0  # scene updates per second (the issue asks for >= 30 with five viewers)
 HEATMAP_PERIOD_S = 0.2  # the 2-D map is re-encoded as an image at most 5 times a second
-_COMMANDS = ("accept_grasp", "gains", "guidance_enable", "reset", "scenario")
+_COMMANDS = ("accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "scenario")
 
 
 def dashboard_port(environ: dict[str, str] | None = None) -> int:
@@ -125,6 +129,7 @@ class Dashboard:
             name: declare_publisher(ctx.session, app.command(name), JsonCodec(Payload), qos=EVENT)  # type: ignore[arg-type]
             for name in _COMMANDS
         }
+        self._publishers["hand"] = declare_publisher(ctx.session, app.sim_hand, JsonCodec(Payload), qos=EVENT)
         self.handlers = CommandHandlers(
             publish=self._publish,
             limits=EPISODE_SAFETY,
@@ -146,10 +151,20 @@ class Dashboard:
         self.painter.draw_scenario(self.problem)
         self.heatmap_image = self.server.gui.add_image(
             np.zeros((8, 8, 3), np.uint8),
-            label="Cost map: n across, alpha up (ring z*, squares alternatives, cross you)",
+            label="Cost map: n across, alpha up (ring z*, squares alternatives, magenta the descent, cross you)",
         )
         self.legend = self.server.gui.add_markdown("waiting for the cost map")
         self.grasp_status = self.server.gui.add_markdown("")
+        self.plots = LivePlots(self.server.gui)
+        self.drive = DriveControls(
+            self.handlers,
+            role_for=self._role_for,
+            notify=self._notify,
+            subscribe_mtm=lambda: declare_latest(ctx.session, robot.mtm_measured_cp, POSE_STAMPED, counters=c),
+            scale=ctx.settings.teleoperation_scale,
+            T_world_psmbase=self.problem.stitch.T_world_base,
+            T_world_needle_start=self.problem.stitch.T_world_needle(0.0),
+        )
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
         self._seen: dict[int, float] = {}
@@ -163,6 +178,8 @@ class Dashboard:
         self._publishers[name].put(payload)
         if name == "scenario":
             self._pending_scenario = getattr(payload, "name", None)
+        if name in ("reset", "scenario"):
+            self.drive.release()  # the sim rebuilds its dVRK: its hand lets go
 
     # ------------------------------------------------------------------ clients
     def _role_for(self, client_id: int | None) -> Role:
@@ -184,15 +201,25 @@ class Dashboard:
             scenarios=self.scenarios,
             scenario=self.problem.scenario.name,
             role_for_client=self._role_for,
+            let_go=self.drive.let_go,
         )
+        self.drive.add_client(client, role)
         with self._panels_lock:
             self.panels[client.client_id] = panel
         self.ctx.log.info("client %d connected as %s", client.client_id, role.value)
 
     def _on_disconnect(self, client: Any) -> None:
+        self.drive.remove_client(client.client_id)
         with self._panels_lock:
             self.panels.pop(client.client_id, None)
         self.roles.pop(client.client_id, None)
+
+    def _notify(self, client_id: int, outcome: Outcome) -> None:
+        """Show a gizmo's or a jog's outcome to that client only."""
+        with self._panels_lock:
+            panel = self.panels.get(client_id)
+        if panel is not None:
+            panel.show(outcome)
 
     # ------------------------------------------------------------------ tick
     def _fresh(self, latest: Latest[Any]) -> Any:
@@ -207,6 +234,7 @@ class Dashboard:
         self.problem = GraspProblem.from_name(name)
         self._seen.clear()
         self.painter.draw_scenario(self.problem)
+        self.drive.set_scenario(self.problem.stitch.T_world_base, self.problem.stitch.T_world_needle(0.0))
 
     def tick(self) -> None:
         start = time.perf_counter()
@@ -215,6 +243,11 @@ class Dashboard:
             self._reload_scenario(name)
         with self.server.atomic():
             self._update_scene()
+        self.drive.tick(
+            T_world_tip=None if self.instrument is None else self.instrument.T_world_tip,
+            T_world_needle=self._T_world_needle(),
+        )
+        self.plots.tick(time.monotonic())
         self._update_heatmap()
         elapsed = time.perf_counter() - start
         self.stats.ticks += 1
@@ -248,6 +281,7 @@ class Dashboard:
         optimum = self._fresh(self.optimum)
         if optimum is not None:
             self.painter.update_optimum(optimum, problem)
+            self.plots.show_optimum(optimum.history)
         costmap = self._fresh(self.costmap)
         if costmap is not None:
             self.painter.update_costmap(costmap, problem)
@@ -262,9 +296,17 @@ class Dashboard:
             )
         outcome = self._fresh(self.outcome)
         if outcome is not None:
-            self.grasp_status.content += f"  \nStitch: {'success' if outcome.success else outcome.reason}"
+            self.grasp_status.content += f"  \nStitch: {'success' if outcome.success else outcome.reason}" + (
+                f"; min limit margin {outcome.min_limit_margin:.1%} (q{outcome.min_limit_margin_joint}), "
+                f"peak joint speed {outcome.peak_joint_speed_rad_s:.2f} rad/s (q{outcome.peak_joint_speed_joint}), "
+                f"peak tracking error {outcome.max_tracking_error_m * 1e3:.2f} mm"
+                if outcome.min_limit_margin is not None and outcome.peak_joint_speed_rad_s is not None
+                else ""
+            )
+            self.plots.show_stitch(outcome.trace)
 
     def _update_guidance(self, state: GuidanceState) -> None:
+        self.plots.push_force(time.monotonic(), state.wrench, state.force_cap_N)
         with self._panels_lock:
             panels = list(self.panels.values())
         for panel in panels:
@@ -300,6 +342,7 @@ class Dashboard:
             z_star=o.z_star if o is not None else None,
             alternatives=[a.z for a in o.alternatives] if o is not None else (),
             current=self.current_z,
+            path=[it.z for it in o.history] if o is not None else (),
         )
         self.heatmap_image.image = image.image
         legend = " ".join(f"<span style='color:rgb{rgb}'>&#9632;</span> {h:.3g}" for h, rgb in image.scale.legend(5))
@@ -318,6 +361,7 @@ class Dashboard:
             deadline = pace(self.period_s, deadline)  # sleeps to deadline, returns the next one
 
     def close(self) -> None:
+        self.drive.release()
         for latest in self._latests:
             latest.close()
         for publisher in self._publishers.values():

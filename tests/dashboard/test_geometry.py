@@ -8,7 +8,7 @@ import pytest
 from app.dashboard.colors import INFEASIBLE_RGB, CostScale, relative_luminance
 from app.dashboard.costband import cost_band
 from app.dashboard.force import ARROW_M_PER_N, force_arrow
-from app.dashboard.heatmap import OPTIMUM_RGB, heat_map
+from app.dashboard.heatmap import OPTIMUM_RGB, PATH_RGB, heat_map
 from app.dashboard.instrument import JAW_LENGTH_M, gripper_geometry, instrument_geometry
 from app.dashboard.needle import needle_arc_world, stitch_tip_path_world, tube_mesh
 from app.dashboard.site import tissue_pad
@@ -99,6 +99,22 @@ def test_infeasible_cells_are_flagged_on_the_band_and_the_map(port: GraspProblem
     assert r0 > hm.image.shape[0] // 2 and c0 < hm.image.shape[1] // 2
     ring = hm.image[max(r0 - 6, 0) : r0 + 7, max(c0 - 6, 0) : c0 + 7].reshape(-1, 3)
     assert (ring == OPTIMUM_RGB).all(axis=1).sum() >= 8
+
+
+def test_the_optimisation_path_is_drawn_at_its_exact_grasps() -> None:
+    n, alpha = np.linspace(0, 1, 11), np.linspace(-1, 1, 11)
+    H = [[1.0 + i + j for j in range(11)] for i in range(11)]
+    path = [(0.12, -0.83), (0.5, 0.0), (0.88, 0.77)]
+    hm = heat_map(n, alpha, H, path=path, cell_px=6)
+    painted = (hm.image == PATH_RGB).all(axis=-1)
+    for z in path:
+        assert painted[hm.exact_pixel_of(z)]
+    assert hm.exact_pixel_of((0.5, 0.0)) == hm.pixel_of((0.5, 0.0))  # on a cell centre both agree
+    r0, c0 = hm.exact_pixel_of(path[0])
+    r1, c1 = hm.exact_pixel_of(path[1])
+    rm, cm = (r0 + r1) // 2, (c0 + c1) // 2
+    assert painted[rm - 1 : rm + 2, cm - 1 : cm + 2].any()  # the segment between two iterates
+    assert not (heat_map(n, alpha, H, cell_px=6).image == PATH_RGB).all(axis=-1).any()
 
 
 def test_band_cells_sit_behind_the_grasp_along_the_approach(port: GraspProblem) -> None:

@@ -3,51 +3,21 @@
 from __future__ import annotations
 
 import math
-import threading
 import time
 import urllib.request
-from collections.abc import Callable, Iterator
-from typing import Any
 
 import numpy as np
-import pytest
 
 from app.bus.cdr import JOINT_STATE
 from app.bus.messages import JointStateMsg, Stamp
 from app.bus.schemas import Gains, JsonCodec
-from app.bus.session import STATE, declare_publisher, declare_subscriber, free_tcp_port
+from app.bus.session import STATE, declare_publisher, declare_subscriber
 from app.dashboard.roles import ROLE_HEADER, Role
-from app.dashboard.service import Dashboard, main
+from app.dashboard.service import Dashboard
 from app.grasp import GraspProblem
 from app.services.harness import HeadlessSystem
-from app.services.settings import Settings
+from tests.dashboard.support import new_panel, wait_until
 from tests.dashboard.wsclient import RawClient
-
-
-def wait_until(predicate: Callable[[], bool], timeout_s: float = 10.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.01)
-
-
-@pytest.fixture(scope="module")
-def live() -> Iterator[tuple[HeadlessSystem, Dashboard]]:
-    """A router with no other service, and the dashboard in this process (to read its server-side state)."""
-    with HeadlessSystem(Settings(scenario="sh26-port", stale_periods=20), services=()) as system:
-        ready: list[Dashboard] = []
-        port = free_tcp_port()
-        thread = threading.Thread(
-            target=main, args=(system.settings,), kwargs={"port": port, "on_ready": ready.append}, daemon=True
-        )
-        thread.start()
-        system.wait_alive(["dashboard"], timeout_s=30.0)  # the liveliness token needleguide/alive/dashboard
-        wait_until(lambda: bool(ready), 30.0, "dashboard ready")
-        yield system, ready[0]
-        ready[0].ctx.stop.set()
-        thread.join(timeout=10.0)
-        assert not thread.is_alive()
 
 
 def test_page_is_served_on_loopback(live: tuple[HeadlessSystem, Dashboard]) -> None:
@@ -77,11 +47,6 @@ def test_tool_frame_follows_psm_state_on_the_bus(live: tuple[HeadlessSystem, Das
     assert dash.current_z is not None  # the tool projected onto the needle's manifold for the heat map
 
 
-def _panel(dash: Dashboard, role: Role, before: set[int]) -> Any:
-    wait_until(lambda: any(cid not in before and p.role is role for cid, p in dash.panels.items()), 10.0, "panel")
-    return next(p for cid, p in dash.panels.items() if cid not in before and p.role is role)
-
-
 class GainsWatch:
     def __init__(self, system: HeadlessSystem) -> None:
         self.got: list[Gains] = []
@@ -99,7 +64,7 @@ def test_observer_cannot_change_a_gain(live: tuple[HeadlessSystem, Dashboard]) -
     watch = GainsWatch(system)
     before = set(dash.panels)
     with RawClient(dash.port, headers={ROLE_HEADER: "observer"}, query="?role=supervisor") as client:
-        panel = _panel(dash, Role.OBSERVER, before)
+        panel = new_panel(dash, Role.OBSERVER, before)
         kp = panel.inputs["Kp_trans"]
         original = kp.value
         client.gui_update(kp._impl.uuid, value=50.0)  # the page shows it disabled; a raw client sends anyway
@@ -118,7 +83,7 @@ def test_supervisor_unstable_gains_refused_stable_gains_sent(live: tuple[Headles
     watch = GainsWatch(system)
     before = set(dash.panels)
     with RawClient(dash.port, headers={ROLE_HEADER: "supervisor"}) as client:
-        panel = _panel(dash, Role.SUPERVISOR, before)
+        panel = new_panel(dash, Role.SUPERVISOR, before)
         applied = dict(panel.form_values())
         client.gui_update(panel.inputs["M_trans"]._impl.uuid, value=0.1)
         client.gui_update(panel.inputs["Kd_trans"]._impl.uuid, value=900.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 from types import TracebackType
 from typing import Any
 
@@ -65,6 +66,30 @@ class RawClient:
 
     def gui_update(self, uuid: str, **updates: Any) -> None:
         self._send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": updates})
+
+    def gizmo(
+        self,
+        name: str,
+        owner: int | str,
+        *,
+        phase: str = "update",
+        position: Sequence[float] = (0.0, 0.0, 0.0),
+        wxyz: Sequence[float] = (1.0, 0.0, 0.0, 0.0),
+    ) -> None:
+        """What the page sends while a transform gizmo is dragged: start, updates with the pose, end.
+        ``owner`` is the scope the page echoes: the client id of a client-scoped gizmo, "" for a shared one."""
+        message: dict[str, Any] = {"name": name, "owner": str(owner)}
+        if phase == "start":
+            self._send({"type": "TransformControlsDragStartMessage", **message})
+        elif phase == "end":
+            self._send({"type": "TransformControlsDragEndMessage", **message})
+        else:
+            pose = {"position": tuple(float(v) for v in position), "wxyz": tuple(float(v) for v in wxyz)}
+            self._send({"type": "TransformControlsUpdateMessage", **message, **pose})
+
+    def trigger(self, uuid: str) -> None:
+        """A command-palette command or its hotkey."""
+        self._send({"type": "CommandTriggerMessage", "uuid": uuid})
 
     def close(self) -> None:
         self.ws.close()

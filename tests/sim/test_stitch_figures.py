@@ -67,5 +67,6 @@ def test_outcome_of_a_real_stitch_carries_the_figures(exp1: GraspProblem) -> Non
     assert outcome.peak_joint_speed_rad_s == pytest.approx(summary["peak_joint_speed_rad_s"])
     assert outcome.peak_joint_speed_joint == summary["peak_joint_speed_joint"]
     assert outcome.trace is not None and len(outcome.trace.t_s) == 101
+    assert outcome.peak_joint_speed_rad_s is not None
     assert max(max(row) for row in outcome.trace.speed) >= outcome.peak_joint_speed_rad_s - 1e-9
     assert decode(StitchOutcome, encode(outcome), key="needleguide/stitch/outcome") == outcome
