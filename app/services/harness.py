@@ -41,7 +41,9 @@ class HeadlessSystem:
         *,
         services: Sequence[str] | None = None,
         command: Callable[[str, str], list[str]] = service_command,
+        extra_env: dict[str, str] | None = None,
     ) -> None:
+        """``extra_env``: more variables for every service process (e.g. the front door's tokens)."""
         from app.bus.session import free_tcp_port, tcp_endpoint
 
         self.endpoint = tcp_endpoint("127.0.0.1", free_tcp_port())
@@ -50,7 +52,9 @@ class HeadlessSystem:
         self.keys = self.settings.bus_keys()
         self.log = io.StringIO()
         chosen = services_for(self.settings) if services is None else services
-        self.launcher = Launcher(self.settings, services=chosen, listen=self.endpoint, out=self.log, command=command)
+        self.launcher = Launcher(
+            self.settings, services=chosen, listen=self.endpoint, out=self.log, command=command, extra_env=extra_env
+        )
         self.counters = MessageCounters()
         self.session: Any = None
         self._alive: set[str] = set()
