@@ -140,6 +140,10 @@ def test_a_grasp_accepted_through_the_api_is_recorded(system: HeadlessSystem, li
     assert record["position_residual_mm"] == pytest.approx(grasp["position_residual_mm"])
     assert record["peak_tracking_error_m"] == pytest.approx(stitch["max_tracking_error_m"])
     assert record["joint_limit_hit"] is stitch["joint_limit_hit"]
+    # The grasp service's figures reach the record as sent (a stitch without limit contact keeps a margin).
+    assert record["min_limit_margin"] == pytest.approx(stitch["min_limit_margin"]) and record["min_limit_margin"] > 0
+    assert record["peak_joint_speed_rad_s"] == pytest.approx(stitch["peak_joint_speed_rad_s"])
+    assert record["peak_joint_speed_joint"] == stitch["peak_joint_speed_joint"] in range(1, 7)
     assert record["gains"] is not None and record["gains"]["stiffness"][0] == 80.0
     rows = list(csv.DictReader(io.StringIO(exported)))
     assert rows[-1]["id"] == str(attempt["id"]) and rows[-1]["status"] == "completed"
