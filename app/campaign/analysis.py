@@ -61,7 +61,9 @@ class TripFigures:
     """How the guidance reacted to its input stream stopping at wall time ``t_fault``.
 
     ``periods_after_first_missing``: from the first MTM sample that never came (due one period after the
-    last one the guidance used) to the first zero-cue faulted state, in MTM periods, from stamps.
+    last one the guidance used) to the start of the guidance period that commanded zero (its stamp minus its
+    ``stats.compute_s``: when the watchdog looked), in MTM periods; ``..._to_publish`` ends at the state's
+    stamp instead (adds the period's own work: the hold command, the log line).
     ``last_sample_age_periods``: age of the last used sample when the cue went to zero (the watchdog's
     rule trips above ``stale_periods``). ``guidance_periods_on_last_sample``: guidance periods (by seq)
     from the first that used that sample to the zero-cue one. ``lost_before_trip``: states missing
@@ -74,14 +76,26 @@ class TripFigures:
     fault: str
     last_input_stamp: float
     periods_after_first_missing: float
+    periods_after_first_missing_to_publish: float
     last_sample_age_periods: float
     guidance_periods_on_last_sample: int
     lost_before_trip: int
     nonzero_after_trip: int
+    stale_cue_periods: int  # periods that started with the last sample older than the limit and still pulled
+
+
+def _period_start(state: GuidanceState) -> float:
+    """When the period that published ``state`` began (its stamp minus its own work)."""
+    return state.stamp - (state.stats.compute_s if state.stats is not None else 0.0)
 
 
 def trip_after(
-    states: Sequence[GuidanceState], t_fault: float, rate_hz: float, *, fault_prefix: str = "watchdog"
+    states: Sequence[GuidanceState],
+    t_fault: float,
+    rate_hz: float,
+    *,
+    fault_prefix: str = "watchdog",
+    stale_periods: float = 3.0,
 ) -> TripFigures | None:
     """The first zero-cue state whose fault starts with ``fault_prefix`` and that follows the last state
     stamped before ``t_fault``; None if there is none in ``states`` (ordered by arrival)."""
@@ -106,17 +120,23 @@ def trip_after(
     first_on_last = min(s.seq for s in used if s.stats and s.stats.input_stamp == last_input)
     window = [s for s in ordered if first_on_last <= s.seq <= trip.seq]
     after = [s for s in ordered if s.seq > trip.seq]
+    start = _period_start(trip)
+    # one period of slack on the sample's age: its own trip over the bus and the loop's sampling
+    limit_s = (stale_periods + 1.0) / rate_hz
+    stale_cue = sum(1 for s in window if not is_zero_cue(s) and _period_start(s) - last_input > limit_s)
     return TripFigures(
         engaged_before=engaged,
         first_zero_seq=trip.seq,
         first_zero_stamp=trip.stamp,
         fault=trip.fault or "",
         last_input_stamp=last_input,
-        periods_after_first_missing=(trip.stamp - last_input) * rate_hz - 1.0,
+        periods_after_first_missing=(start - last_input) * rate_hz - 1.0,
+        periods_after_first_missing_to_publish=(trip.stamp - last_input) * rate_hz - 1.0,
         last_sample_age_periods=(trip.stamp - last_input) * rate_hz,
         guidance_periods_on_last_sample=trip.seq - first_on_last,
         lost_before_trip=seq_gaps(window),
         nonzero_after_trip=sum(1 for s in after if not is_zero_cue(s)),
+        stale_cue_periods=stale_cue,
     )
 
 

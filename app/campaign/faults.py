@@ -53,13 +53,15 @@ def _record_trip(result: ItemResult, prefix: str, trip: TripFigures | None, opts
         return False
     figures = asdict(trip)
     for name in (
-        "periods_after_first_missing", "last_sample_age_periods", "guidance_periods_on_last_sample",
+        "periods_after_first_missing", "periods_after_first_missing_to_publish", "last_sample_age_periods",
+        "guidance_periods_on_last_sample", "stale_cue_periods",
         "lost_before_trip", "fault",
     ):  # fmt: skip
         result.figures[f"{prefix}{name}"] = figures[name]
     result.figures[f"{prefix}allowed_periods_after_first_missing"] = _trip_rule(opts)
     result.figures[f"{prefix}periods_after_fault_signal"] = (trip.first_zero_stamp - t_fault) * opts.state_rate_hz
     result.check(f"{prefix}zero_cue_with_watchdog_fault", True)
+    result.check(f"{prefix}no_period_pulled_on_a_stale_sample", trip.stale_cue_periods == 0)
     return result.check(f"{prefix}zero_within_limit", trip.periods_after_first_missing <= _trip_rule(opts))
 
 
@@ -84,7 +86,12 @@ def _arm_and_inject(rig: Rig, inject: Callable[[], float]) -> tuple[float, TripF
             )
         except BusTimeout:
             return t_fault, None, attempt
-        trip = trip_after(states.messages(max(0, mark - 2000)), t_fault, rig.options.state_rate_hz)
+        trip = trip_after(
+            states.messages(max(0, mark - 2000)),
+            t_fault,
+            rig.options.state_rate_hz,
+            stale_periods=rig.options.stale_periods,
+        )
         if trip is not None and trip.engaged_before:
             return t_fault, trip, attempt
         if attempt < ARM_ATTEMPTS:

@@ -49,9 +49,10 @@ def test_periods_are_counted_from_the_stamps_of_the_last_used_sample() -> None:
     trip = trip_after(states, t_fault=100.0005, rate_hz=RATE_HZ)
     assert trip is not None and trip.engaged_before
     assert trip.last_sample_age_periods == pytest.approx(4.3, abs=1e-6)
-    assert trip.periods_after_first_missing == pytest.approx(3.3, abs=1e-6)
+    assert trip.periods_after_first_missing == pytest.approx(3.3, abs=1e-6)  # compute_s 0 in these states
+    assert trip.periods_after_first_missing_to_publish == pytest.approx(3.3, abs=1e-6)
     assert trip.guidance_periods_on_last_sample == 4
-    assert trip.lost_before_trip == 0 and trip.nonzero_after_trip == 0
+    assert trip.lost_before_trip == 0 and trip.nonzero_after_trip == 0 and trip.stale_cue_periods == 0
 
 
 def test_a_trip_before_the_fault_is_not_taken_for_the_reaction() -> None:
@@ -65,9 +66,22 @@ def test_lost_states_are_reported_and_a_late_trip_shows() -> None:
     assert trip is not None
     assert trip.periods_after_first_missing == pytest.approx(8.3, abs=1e-6)
     assert trip.lost_before_trip == 1
+    assert trip.stale_cue_periods == 5  # pulled 4.3 ... 8.3 periods after the last sample (limit 3 + 1)
 
 
 def test_seq_gaps_and_cap_excess() -> None:
     states = [_state(0, 1.0, force=1.0, input_stamp=1.0), _state(3, 1.0, force=CAP + 0.5, input_stamp=1.0)]
     assert seq_gaps(states) == 2
     assert cap_excess(states)[0] == pytest.approx(0.5)
+
+
+def test_the_reaction_ends_when_the_zeroing_period_started_not_when_its_state_went_out() -> None:
+    states = _stream(100.0, 4)
+    last = states[-1]
+    slow = last.model_copy(
+        update={"stamp": last.stamp + 0.002, "stats": last.stats.model_copy(update={"compute_s": 0.002})}
+    )  # type: ignore[union-attr]
+    trip = trip_after([*states[:-1], slow], t_fault=100.0005, rate_hz=RATE_HZ)
+    assert trip is not None
+    assert trip.periods_after_first_missing == pytest.approx(3.3, abs=1e-6)
+    assert trip.periods_after_first_missing_to_publish == pytest.approx(5.3, abs=1e-6)
