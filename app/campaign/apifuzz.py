@@ -56,6 +56,7 @@ def fuzz_api(
     """Figures: operations, requests sent, status codes, the 5xx answers (method, path, status, body start)."""
     import httpx
     import schemathesis
+    from hypothesis.errors import Unsatisfiable
     from schemathesis import GenerationMode
 
     auth = {"Authorization": f"Bearer {token}"}
@@ -65,6 +66,8 @@ def fuzz_api(
     server_errors: list[dict[str, Any]] = []
     transport_errors: list[str] = []
     operations: list[str] = []
+    ungenerated: list[str] = []
+    generation_errors: list[str] = []
     modes = [GenerationMode.POSITIVE] + ([GenerationMode.NEGATIVE] if negative else [])
     for result in schema.get_all_operations():
         operation = result.ok()  # type: ignore[union-attr]
@@ -84,8 +87,11 @@ def fuzz_api(
                     server_errors,
                     transport_errors,
                 )
+            except Unsatisfiable:  # e.g. no parameters: nothing the schema forbids can be sent
+                ungenerated.append(f"{label} ({mode.value})")
+                continue
             except Exception as exc:  # a strategy that cannot generate for this operation
-                transport_errors.append(f"{label} ({mode.value}): generation failed: {type(exc).__name__}: {exc}"[:300])
+                generation_errors.append(f"{label} ({mode.value}): {type(exc).__name__}: {exc}"[:300])
     return {
         "operations": len(operations),
         "requests": sum(statuses.values()),
@@ -94,6 +100,8 @@ def fuzz_api(
         "server_error_examples": server_errors[:10],
         "transport_errors": len(transport_errors),
         "transport_error_examples": transport_errors[:10],
+        "no_cases_possible": ungenerated,
+        "generation_errors": generation_errors[:10],
         "max_examples_per_operation_and_mode": max_examples,
         "modes": [m.value for m in modes],
     }

@@ -481,15 +481,26 @@ def _optimiser_case(
         result.check(f"{prefix}falls_back_to_no_force", True)
         result.figures[f"{prefix}fault"] = zero.fault
         result.figures[f"{prefix}zero_cue_after_fault_s"] = round(zero.stamp - t_fault, 3)
-        time.sleep(0.5)
-        count, nonzero = _servo_after(servo, zero.stamp, time.time())
-        result.figures[f"{prefix}servo_cf_messages_after_zero"] = count
-        result.figures[f"{prefix}servo_cf_nonzero_after_zero"] = nonzero
-        result.check(f"{prefix}nothing_reaches_the_master", count > 0 and nonzero == 0)
         ui = _api_fault(rig)
+        time.sleep(0.5)
+        # The fault lasts until a feasible optimum exists again (the killed optimiser's restart publishes one):
+        # every wrench sent to the master from the zero-cue state until then must be zero.
+        repaired = [m.stamp for _, m in optima.since(o0) if m.feasible and m.stamp > zero.stamp]
+        end = min([time.time(), *repaired])
+        count, nonzero = _servo_after(servo, zero.stamp, end)
+        result.figures[f"{prefix}fault_lasted_s"] = round(end - zero.stamp, 3)
+        result.figures[f"{prefix}servo_cf_messages_during_fault"] = count
+        result.figures[f"{prefix}servo_cf_nonzero_during_fault"] = nonzero
+        result.check(f"{prefix}nothing_reaches_the_master", count > 0 and nonzero == 0)
         result.figures[f"{prefix}front_door_state_fault"] = ui
-        if rig.api_url is not None:
-            result.check(f"{prefix}ui_says_why", ui is not None and ui.startswith("no target"))
+        if rig.api_url is not None and ui is not None and ui.startswith("no target"):
+            result.check(f"{prefix}ui_says_why", True)
+        elif rig.api_url is not None and repaired and repaired[0] < zero.stamp + 3.0:
+            result.notes.append(
+                f"{case}: the fault ended ({repaired[0] - zero.stamp:.1f} s) before the front door was read"
+            )
+        elif rig.api_url is not None:
+            result.check(f"{prefix}ui_says_why", False)
     clear()
     if case != "kill":
         rig.system.publish(

@@ -208,6 +208,7 @@ def api_fuzz(options: RigOptions | None = None, *, max_examples: int = 20, log_d
         result.figures.update(figures)
         result.check("no_5xx", figures["server_errors"] == 0)
         result.check("no_dropped_connections", figures["transport_errors"] == 0)
+        result.check("every_operation_fuzzed", not figures["generation_errors"])
         result.check("api_not_restarted", rig.restarts("api") == 0)
         tracebacks = rig.log_text("api").count("Traceback")
         result.figures["api_tracebacks_logged"] = tracebacks

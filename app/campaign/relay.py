@@ -72,12 +72,14 @@ async def _pump(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, impa
                 arrived.clear()
                 await arrived.wait()
                 continue
-            due, chunk = queue[0]
-            wait = due - loop.time()
+            wait = queue[0][0] - loop.time()
             if wait > 0:
                 await asyncio.sleep(wait)
-            queue.popleft()
-            writer.write(chunk)
+            now = loop.time()
+            batch = []
+            while queue and queue[0][0] <= now:  # everything due goes out in one write
+                batch.append(queue.popleft()[1])
+            writer.write(b"".join(batch))
             await writer.drain()
     except (ConnectionError, OSError):
         pass

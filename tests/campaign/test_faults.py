@@ -45,7 +45,7 @@ def test_fault_4_a_nan_hung_or_killed_optimiser_gives_no_force_and_says_why(tmp_
     result = faults.optimiser_faults(log_dir=tmp_path)
     _show(result)
     for case in ("nan", "hang", "kill"):
-        assert result.figures.get(f"{case}_servo_cf_nonzero_after_zero") == 0, case
+        assert result.figures.get(f"{case}_servo_cf_nonzero_during_fault") == 0, case
     assert result.passed, result.failed_checks
 
 
