@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Depends, Path, Query
 from fastapi.responses import Response
 
 from app.api.auth import Principal
@@ -17,6 +17,8 @@ from app.reports.learning_curve import learning_curve_png
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 Trainee = Annotated[UserName | None, Query(description="only this trainee's attempts")]
+# SQLite integers are signed 64-bit: a larger id is no attempt, and must be a 422, not an OverflowError (500)
+AttemptId = Annotated[int, Path(ge=1, le=2**63 - 1, description="attempt id")]
 
 
 @router.get("/attempts")
@@ -57,7 +59,7 @@ def trainees(ctx: Ctx, _who: ReadPrincipal) -> list[TraineeSummary]:
 
 
 @router.get("/attempts/{attempt_id}")
-def get_attempt(attempt_id: int, ctx: Ctx, _who: ReadPrincipal) -> AttemptRecord:
+def get_attempt(attempt_id: AttemptId, ctx: Ctx, _who: ReadPrincipal) -> AttemptRecord:
     try:
         return ctx.db.get(attempt_id)
     except KeyError:
@@ -76,7 +78,7 @@ def start_attempt(
 
 @router.post("/attempts/{attempt_id}/end")
 def end_attempt(
-    attempt_id: int,
+    attempt_id: AttemptId,
     body: AttemptEnd,
     ctx: Ctx,
     who: Annotated[Principal, Depends(command("trainee", "supervisor"))],
