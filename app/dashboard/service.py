@@ -39,6 +39,7 @@ from app.dashboard.painter import ScenePainter
 from app.dashboard.panel import ClientPanel
 from app.dashboard.plots import LivePlots
 from app.dashboard.roles import Role, role_of
+from app.dashboard.site import initial_camera
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import transform_inverse
 from app.models.registry import list_scenarios
@@ -149,6 +150,7 @@ class Dashboard:
         self._panels_lock = threading.Lock()
         self.painter = ScenePainter(self.server.scene)
         self.painter.draw_scenario(self.problem)
+        self._frame_camera()
         self.heatmap_image = self.server.gui.add_image(
             np.zeros((8, 8, 3), np.uint8),
             label="Cost map: n across, alpha up (ring z*, squares alternatives, magenta the descent, cross you)",
@@ -214,6 +216,19 @@ class Dashboard:
             self.panels.pop(client.client_id, None)
         self.roles.pop(client.client_id, None)
 
+    def _frame_camera(self) -> None:
+        """Where a new viewer's camera starts (and "Reset View" returns): the needle and the tool."""
+        stitch = self.problem.stitch
+        pose = initial_camera(
+            stitch.T_world_needle(0.0),
+            stitch.T_world_base[:3, 3],
+            self.problem.scenario.stitch.tissue_normal,
+            self.problem.manifold.radius_m,
+        )
+        camera = self.server.initial_camera
+        camera.position, camera.look_at, camera.up = pose.position, pose.look_at, pose.up
+        camera.near = 0.001
+
     def _notify(self, client_id: int, outcome: Outcome) -> None:
         """Show a gizmo's or a jog's outcome to that client only."""
         with self._panels_lock:
@@ -234,6 +249,7 @@ class Dashboard:
         self.problem = GraspProblem.from_name(name)
         self._seen.clear()
         self.painter.draw_scenario(self.problem)
+        self._frame_camera()
         self.drive.set_scenario(self.problem.stitch.T_world_base, self.problem.stitch.T_world_needle(0.0))
 
     def tick(self) -> None:

@@ -117,6 +117,21 @@ def test_the_optimisation_path_is_drawn_at_its_exact_grasps() -> None:
     assert not (heat_map(n, alpha, H, cell_px=6).image == PATH_RGB).all(axis=-1).any()
 
 
+def test_the_first_camera_frames_the_needle_from_above_beside_the_shaft(port: GraspProblem) -> None:
+    from app.dashboard.site import initial_camera
+
+    T_wn, rcm = port.stitch.T_world_needle(0.0), port.stitch.T_world_base[:3, 3]
+    pose = initial_camera(T_wn, rcm, [0.0, 0.0, 1.0], port.manifold.radius_m)
+    view = pose.position - pose.look_at
+    np.testing.assert_allclose(pose.look_at, T_wn[:3, 3])
+    assert np.linalg.norm(view) == pytest.approx(0.08 + 3.0 * port.manifold.radius_m)
+    assert np.degrees(np.arcsin(view[2] / np.linalg.norm(view))) == pytest.approx(45.0)  # above the tissue
+    to_rcm = rcm - T_wn[:3, 3]
+    assert abs(np.dot(view[:2], to_rcm[:2])) < 1e-12  # beside the shaft, not along it
+    straight_up = initial_camera(np.eye(4), [0.0, 0.0, 0.1], [0.0, 0.0, 1.0], 0.01)  # RCM above the needle
+    assert np.all(np.isfinite(straight_up.position)) and straight_up.position[2] > 0
+
+
 def test_band_cells_sit_behind_the_grasp_along_the_approach(port: GraspProblem) -> None:
     n, alpha = np.array([0.3]), np.array([0.4])
     band = cost_band(port.manifold, n, alpha, [[1.0]], T_world_needle=np.eye(4), offset_m=0.002)

@@ -44,7 +44,8 @@ def test_tool_frame_follows_psm_state_on_the_bus(live: tuple[HeadlessSystem, Das
 
         wait_until(arrived, 10.0, "tool frame at FK(q)")
     assert "/psm/shaft" in dash.painter.handles and "/psm/jaws" in dash.painter.handles
-    assert dash.current_z is not None  # the tool projected onto the needle's manifold for the heat map
+    # The tool projected onto the needle's manifold for the heat map (set in the same tick, just after the frame).
+    wait_until(lambda: dash.current_z is not None, 5.0, "the current grasp")
 
 
 class GainsWatch:
