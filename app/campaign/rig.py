@@ -69,6 +69,22 @@ def wait_tcp(host: str, port: int, timeout_s: float) -> None:
             time.sleep(0.05)
 
 
+def wait_http(url: str, timeout_s: float) -> None:
+    """Wait until ``url`` answers an HTTP GET with a status below 500."""
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            if httpx.get(url, timeout=5.0).status_code < 500:
+                return
+        except httpx.HTTPError:
+            pass
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{url} did not answer within {timeout_s:g} s")
+        time.sleep(0.2)
+
+
 def endpoint_port(endpoint: str) -> int:
     return int(endpoint.rsplit(":", 1)[1])
 
@@ -327,9 +343,9 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
     try:
         system.start(START_TIMEOUT_S)
         if api_url is not None:
-            wait_tcp("127.0.0.1", endpoint_port(api_url.replace("http://", "tcp/")), START_TIMEOUT_S)
-        if dashboard_port is not None:
-            wait_tcp("127.0.0.1", dashboard_port, START_TIMEOUT_S)
+            wait_http(f"{api_url}/api/v1/health", START_TIMEOUT_S)
+        if dashboard_port is not None:  # an HTTP request: a bare connect is a failed websocket handshake it logs
+            wait_http(f"http://127.0.0.1:{dashboard_port}/", START_TIMEOUT_S)
         probe = Probe(system.session, system.counters)
         rig = Rig(opts, system, probe, logs, router, relay, api_url, tokens, db, dashboard_port)
         try:
