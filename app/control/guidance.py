@@ -66,6 +66,27 @@ class GuidanceController:
         self.tank = tank
         self.dt_s = dt_s
 
+    def _tank_within_caps(self, wrench_world: Array, twist_world: Array) -> Array:
+        """The tank's wrench, its force and torque norms limited to the caps again: the tank's local damper
+        is added after the safety filter and alone could push a capped cue over the cap (seen: 4.7 N against
+        3 N). When it was limited, the tank keeps the smaller of its own account and an exact one of the
+        wrench actually sent (E - w . twist dt), so it never credits more than was absorbed; both are >= 0."""
+        assert self.tank is not None
+        before_J = self.tank.energy_J
+        out = self.tank.apply(wrench_world, twist_world, self.dt_s)
+        limits = self.safety.limits
+        force, torque = out[:3], out[3:]
+        f, t = float(np.linalg.norm(force)), float(np.linalg.norm(torque))
+        if f <= limits.force_cap_N and t <= limits.torque_cap_Nm:
+            return out
+        capped = np.concatenate(
+            (force * (limits.force_cap_N / f if f > limits.force_cap_N else 1.0),
+             torque * (limits.torque_cap_Nm / t if t > limits.torque_cap_Nm else 1.0))
+        )  # fmt: skip
+        exact_J = before_J - float(capped @ np.asarray(twist_world, dtype=float)) * self.dt_s
+        self.tank.energy_J = max(0.0, min(self.tank.energy_J, exact_J))
+        return capped
+
     def update(
         self,
         *,
@@ -95,7 +116,7 @@ class GuidanceController:
         safe = self.safety.apply(raw.wrench_guidance_world, input_stamp_s=stamp, now_s=now_s)
         wrench = safe.wrench_world
         if self.tank is not None:
-            wrench = self.tank.apply(wrench, raw.tip.twist_tip, self.dt_s)
+            wrench = self._tank_within_caps(wrench, raw.tip.twist_tip)
             tank_energy = self.tank.energy_J
         body = wrench_body_from_world(raw.tip.T_base_tip, wrench)
         efforts = None
