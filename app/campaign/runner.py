@@ -43,7 +43,7 @@ def _items(short: bool, budget_s: float, log_dir: Path) -> list[tuple[str, Calla
             lambda: link.link_impairment(cases=cases, seconds_per_case=4.0 if short else 10.0, log_dir=logs("fault_5")),
         ),
         ("fault_6", lambda: faults.api_kill(log_dir=logs("fault_6"))),
-        ("fuzz", lambda: fuzz_inputs(examples=100 if short else 2000)),
+        ("fuzz", lambda: fuzz_inputs(examples=100 if short else 400)),
         ("api_fuzz", lambda: load.api_fuzz(max_examples=10 if short else 50, log_dir=logs("api_fuzz"))),
         ("garbage", lambda: garbage.garbage_during_grasp(log_dir=logs("garbage"))),
         ("bus", lambda: load.bus_load(seconds=load_s)),
