@@ -26,8 +26,26 @@ import viser
 
 from app.bus.cdr import JOINT_STATE, POSE_STAMPED
 from app.bus.messages import JointStateMsg, PoseMsg
-from app.bus.schemas import Costmap, GraspTaken, GuidanceState, JsonCodec, Optimum, Payload, StitchOutcome
-from app.bus.session import EVENT, Latest, TypedPublisher, declare_latest, declare_publisher
+from app.bus.schemas import (
+    Costmap,
+    GraspTaken,
+    GuidanceState,
+    JsonCodec,
+    Optimum,
+    Payload,
+    Reset,
+    Scenario,
+    StitchOutcome,
+)
+from app.bus.session import (
+    EVENT,
+    Latest,
+    TypedPublisher,
+    TypedSubscriber,
+    declare_latest,
+    declare_publisher,
+    declare_subscriber,
+)
 from app.dashboard.commands import CommandHandlers, Outcome
 from app.dashboard.driving import DriveControls
 from app.dashboard.errors import DashboardError
@@ -174,6 +192,16 @@ class Dashboard:
         self.current_z: np.ndarray | None = None
         self._heatmap_due = 0.0
         self._heatmap_inputs: tuple[Any, ...] = ()
+        # A reset or a scenario from anyone (this dashboard, the API, a script) rebuilds the simulated dVRK:
+        # its hand lets go, so the gizmo's coupling must be latched again, and the scene follows the scenario.
+        self._commands_heard: list[TypedSubscriber[Any]] = [
+            declare_subscriber(
+                ctx.session, app.command("reset"), JsonCodec(Reset), lambda _r: self.drive.release(), counters=c
+            ),
+            declare_subscriber(
+                ctx.session, app.command("scenario"), JsonCodec(Scenario), self._heard_scenario, counters=c
+            ),
+        ]
 
     # ------------------------------------------------------------------ bus out
     def _publish(self, name: str, payload: Payload) -> None:
@@ -182,6 +210,11 @@ class Dashboard:
             self._pending_scenario = getattr(payload, "name", None)
         if name in ("reset", "scenario"):
             self.drive.release()  # the sim rebuilds its dVRK: its hand lets go
+
+    def _heard_scenario(self, received: Any) -> None:
+        if received.message.name in self.scenarios:  # the sim refuses an unknown one and keeps its own
+            self._pending_scenario = received.message.name
+            self.drive.release()
 
     # ------------------------------------------------------------------ clients
     def _role_for(self, client_id: int | None) -> Role:
@@ -377,6 +410,8 @@ class Dashboard:
             deadline = pace(self.period_s, deadline)  # sleeps to deadline, returns the next one
 
     def close(self) -> None:
+        for subscriber in self._commands_heard:
+            subscriber.close()
         self.drive.release()
         for latest in self._latests:
             latest.close()

@@ -319,3 +319,20 @@ def test_scene_rate_with_five_viewers_while_one_drags(
     finally:
         for c in clients:
             c.close()
+
+
+def test_a_reset_from_anyone_releases_the_hand(
+    live: tuple[HeadlessSystem, Dashboard], robot: StandInRobot, problem: GraspProblem
+) -> None:
+    """The API or a script resets the sim (which rebuilds its dVRK and drops its hand): the dashboard lets go too,
+    so the next touch latches eq. (18) afresh instead of pulling the rebuilt master towards a stale target."""
+    from app.bus.schemas import Reset
+
+    system, dash = live
+    before = set(dash.panels)
+    with RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as client:
+        owner = new_panel(dash, Role.TRAINEE, before).client.client_id
+        client.gizmo(GIZMO_NAMES["hand"], owner, phase="start")
+        wait_until(lambda: dash.drive.coupling is not None, 5.0, "holding the master")
+        system.publish(system.keys.app.command("reset"), JsonCodec(Reset), Reset(stamp=time.time()))
+        wait_until(lambda: dash.drive.coupling is None, 5.0, "the hand let go after a reset on the bus")
