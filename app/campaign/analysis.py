@@ -82,6 +82,8 @@ class TripFigures:
     lost_before_trip: int
     nonzero_after_trip: int
     stale_cue_periods: int  # periods that started with the last sample older than the limit and still pulled
+    transport_periods: float  # median delay from a sample's stamp to the start of the first period using it
+    periods_after_first_missing_net: float  # periods_after_first_missing less transport_periods
 
 
 def _period_start(state: GuidanceState) -> float:
@@ -121,8 +123,16 @@ def trip_after(
     window = [s for s in ordered if first_on_last <= s.seq <= trip.seq]
     after = [s for s in ordered if s.seq > trip.seq]
     start = _period_start(trip)
-    # one period of slack on the sample's age: its own trip over the bus and the loop's sampling
-    limit_s = (stale_periods + 1.0) / rate_hz
+    # The watchdog judges arrival, the stamps say publication: the difference is the samples' trip over the bus,
+    # measured on the fresh samples before the fault (the first period that used each).
+    first_use: dict[float, GuidanceState] = {}
+    for s in used:
+        if s.stats is not None and s.stats.input_stamp is not None and s.stats.input_stamp not in first_use:
+            first_use[s.stats.input_stamp] = s
+    trips = [_period_start(s) - stamp for stamp, s in sorted(first_use.items())[-200:-1]]
+    transport_s = float(np.median(trips)) if trips else 0.0
+    # one period of slack on the sample's age (the loop's sampling) besides its trip over the bus
+    limit_s = (stale_periods + 1.0) / rate_hz + max(0.0, transport_s)
     stale_cue = sum(1 for s in window if not is_zero_cue(s) and _period_start(s) - last_input > limit_s)
     return TripFigures(
         engaged_before=engaged,
@@ -137,6 +147,8 @@ def trip_after(
         lost_before_trip=seq_gaps(window),
         nonzero_after_trip=sum(1 for s in after if not is_zero_cue(s)),
         stale_cue_periods=stale_cue,
+        transport_periods=transport_s * rate_hz,
+        periods_after_first_missing_net=(start - last_input - max(0.0, transport_s)) * rate_hz - 1.0,
     )
 
 

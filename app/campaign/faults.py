@@ -54,7 +54,7 @@ def _record_trip(result: ItemResult, prefix: str, trip: TripFigures | None, opts
     figures = asdict(trip)
     for name in (
         "periods_after_first_missing", "periods_after_first_missing_to_publish", "last_sample_age_periods",
-        "guidance_periods_on_last_sample", "stale_cue_periods",
+        "guidance_periods_on_last_sample", "stale_cue_periods", "transport_periods", "periods_after_first_missing_net",
         "lost_before_trip", "fault",
     ):  # fmt: skip
         result.figures[f"{prefix}{name}"] = figures[name]
@@ -62,7 +62,7 @@ def _record_trip(result: ItemResult, prefix: str, trip: TripFigures | None, opts
     result.figures[f"{prefix}periods_after_fault_signal"] = (trip.first_zero_stamp - t_fault) * opts.state_rate_hz
     result.check(f"{prefix}zero_cue_with_watchdog_fault", True)
     result.check(f"{prefix}no_period_pulled_on_a_stale_sample", trip.stale_cue_periods == 0)
-    return result.check(f"{prefix}zero_within_limit", trip.periods_after_first_missing <= _trip_rule(opts))
+    return result.check(f"{prefix}zero_within_limit", trip.periods_after_first_missing_net <= _trip_rule(opts))
 
 
 def _tripped_after(t_fault: float) -> Callable[[GuidanceState], bool]:
@@ -189,7 +189,9 @@ def _effort_gaps(rig: Rig, t_from: float, t_to: float) -> list[float]:
     return out
 
 
-STALE_EFFORT_TOLERANCE_NM = 1e-3  # [N·m] holding: the arm applies g(q) of its held pose (it barely moves)
+# [N·m] holding, the arm applies g(q) of the pose it held at (it drifts a little until the latch); an effort
+# command acted on adds J^T w, about 0.03 N·m for a 0.1 N cue at the MTM's ~0.3 m lever arms
+STALE_EFFORT_TOLERANCE_NM = 0.01
 
 
 def _freeze(rig: Rig, result: ItemResult, seconds: float, prefix: str) -> None:

@@ -53,6 +53,8 @@ def test_periods_are_counted_from_the_stamps_of_the_last_used_sample() -> None:
     assert trip.periods_after_first_missing_to_publish == pytest.approx(3.3, abs=1e-6)
     assert trip.guidance_periods_on_last_sample == 4
     assert trip.lost_before_trip == 0 and trip.nonzero_after_trip == 0 and trip.stale_cue_periods == 0
+    assert trip.transport_periods == pytest.approx(0.3, abs=1e-6)  # each sample used 0.3 ms after its stamp
+    assert trip.periods_after_first_missing_net == pytest.approx(3.0, abs=1e-6)
 
 
 def test_a_trip_before_the_fault_is_not_taken_for_the_reaction() -> None:
@@ -66,7 +68,7 @@ def test_lost_states_are_reported_and_a_late_trip_shows() -> None:
     assert trip is not None
     assert trip.periods_after_first_missing == pytest.approx(8.3, abs=1e-6)
     assert trip.lost_before_trip == 1
-    assert trip.stale_cue_periods == 5  # pulled 4.3 ... 8.3 periods after the last sample (limit 3 + 1)
+    assert trip.stale_cue_periods == 4  # pulled 5.3 ... 8.3 periods after the last sample (limit 3 + 1 + 0.3)
 
 
 def test_seq_gaps_and_cap_excess() -> None:

@@ -24,7 +24,7 @@ def _show(result: ItemResult) -> None:
 def test_fault_1_a_killed_driver_zeroes_the_cue_is_restarted_and_needs_a_re_enable(tmp_path) -> None:  # type: ignore[no-untyped-def]
     result = faults.sim_kill(DRIVER, log_dir=tmp_path)
     _show(result)
-    assert result.figures["periods_after_first_missing"] <= result.figures["allowed_periods_after_first_missing"]  # type: ignore[operator]
+    assert result.figures["periods_after_first_missing_net"] <= result.figures["allowed_periods_after_first_missing"]  # type: ignore[operator]
     assert result.passed, result.failed_checks
 
 
