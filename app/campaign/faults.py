@@ -168,6 +168,21 @@ def sim_kill(options: RigOptions | None = None, *, log_dir: Path | None = None) 
 # ---------------------------------------------------------------------------------------------- fault 2
 
 
+def _applied_commands(rig: Rig, commanded: list[Any], t_from: float, t_to: float) -> int:
+    """MTM states stamped in (t_from, t_to], the first excepted (in flight at the freeze), whose effort equals one
+    of ``commanded`` (to 1e-9 N·m)."""
+    import numpy as np
+
+    if not commanded:
+        return 0
+    table = np.asarray(commanded[-2000:], dtype=float)
+    chosen = sorted(
+        (m for m in rig.mtm_states().messages() if t_from <= m.stamp.to_seconds() <= t_to and m.effort.size == 7),
+        key=lambda m: m.stamp.to_seconds(),
+    )[1:]
+    return sum(1 for m in chosen if float(np.min(np.max(np.abs(table - np.asarray(m.effort)), axis=1))) < 1e-9)
+
+
 def _effort_gaps(rig: Rig, t_from: float, t_to: float) -> list[float]:
     """|effort - g(q)|_inf [N·m] of each MTM state stamped in [t_from, t_to], in stamp order: what the arm
     applied beyond holding itself up (an effort command acted on shows here; a hold shows ~0)."""
@@ -189,14 +204,12 @@ def _effort_gaps(rig: Rig, t_from: float, t_to: float) -> list[float]:
     return out
 
 
-# [N·m] holding, the arm applies g(q) of the pose it held at (it drifts a little until the latch); an effort
-# command acted on adds J^T w, about 0.03 N·m for a 0.1 N cue at the MTM's ~0.3 m lever arms
-STALE_EFFORT_TOLERANCE_NM = 0.01
-
-
 def _freeze(rig: Rig, result: ItemResult, seconds: float, prefix: str) -> None:
+    from app.bus.cdr import JOINT_STATE
+
     opts = rig.options
     mtm = rig.mtm_states()
+    commands = rig._stream("servo_jf", rig.keys.robot.mtm_servo_jf, JOINT_STATE)
     alive_lost: list[float] = []
 
     def watch(service: str, alive: bool) -> None:
@@ -253,7 +266,13 @@ def _freeze(rig: Rig, result: ItemResult, seconds: float, prefix: str) -> None:
         result.figures[f"{prefix}effort_beyond_hold_in_flight_sample_Nm"] = gaps[0] if gaps else None
         result.figures[f"{prefix}effort_beyond_hold_after_resume_Nm"] = max(after) if after else None
         result.figures[f"{prefix}samples_checked_after_resume"] = len(after)
-        result.check(f"{prefix}stale_commands_not_acted_on", bool(after) and max(after) <= STALE_EFFORT_TOLERANCE_NM)
+        # Exact: an MTM state after the resume whose effort is one the guidance commanded before it is a stale
+        # command acted on (the arm reports the effort it applies; a hold reports g(q) of the held pose).
+        stale = [m.effort for m in commands.messages() if m.stamp.to_seconds() < t_resume and m.effort.size == 7]
+        applied = _applied_commands(rig, stale, t_resume, t_resume + 0.3)
+        result.figures[f"{prefix}pre_freeze_commands_seen"] = len(stale)
+        result.figures[f"{prefix}pre_freeze_commands_applied_after_resume"] = applied
+        result.check(f"{prefix}stale_commands_not_acted_on", bool(after) and applied == 0)
         with contextlib.suppress(Exception):
             sim = get_config(rig.system.session, rig.keys.app, "sim").values
             result.figures[f"{prefix}sim_rejected_messages"] = sim.get("rejected_messages")
