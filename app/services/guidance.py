@@ -39,8 +39,8 @@ Gains commands are checked by :func:`app.control.validate_gains`; a refused one 
 from __future__ import annotations
 
 import argparse
-import math
 import gc
+import math
 import queue
 import sys
 import threading
