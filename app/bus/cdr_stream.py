@@ -7,26 +7,44 @@ A :class:`CdrStream` lays the message out once by the CDR rules (4-byte encapsul
 each primitive aligned to its size relative to the body), keeps the constant bytes as a template, and
 each ``encode`` copies the template and writes the stamp and the doubles in place. Every stream
 checks itself at construction against the reference codec (rosbags), so a layout error cannot reach
-the wire; decoding stays with :mod:`app.bus.cdr`.
+the wire.
+
+Receiving such a stream is the mirror image: :class:`StreamCodec` reads a payload that has exactly the
+stream's layout (its length and, outside the stamp and the doubles, its bytes: names, frame id, array
+lengths) in place with numpy, and hands every other payload to the general codec of :mod:`app.bus.cdr`.
+What is accepted or refused, and why, stays the same; only the common case is faster (about 5 µs
+against 25 µs for a 7-joint state here).
 """
 
 from __future__ import annotations
 
+import functools
 import struct
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Generic, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from app.bus.cdr import CDR_LE_HEADER, JOINT_STATE, POSE_STAMPED, WRENCH_STAMPED
-from app.bus.errors import InvalidMessage
+from app.bus.cdr import CDR_LE_HEADER, JOINT_STATE, POSE_STAMPED, WRENCH_STAMPED, CdrCodec
+from app.bus.codec import check_size
+from app.bus.errors import InvalidMessage, MessageRejected
 from app.bus.messages import JointStateMsg, PoseMsg, Stamp, WrenchMsg
 
-__all__ = ["CdrStream", "joint_state_stream", "pose_stream", "wrench_stream"]
+__all__ = [
+    "CdrStream",
+    "StreamCodec",
+    "joint_state_codec",
+    "joint_state_stream",
+    "pose_stream",
+    "wrench_codec",
+    "wrench_stream",
+]
 
 _HEADER = len(CDR_LE_HEADER)
 _STAMP = struct.Struct("<iI")
+M = TypeVar("M")
 
 
 class _Layout:
@@ -86,6 +104,115 @@ class CdrStream:
             buffer[offset : offset + 8 * count] = flat[start : start + count].tobytes()
             start += count
         return bytes(buffer)
+
+    @functools.cached_property
+    def constant_spans(self) -> tuple[tuple[int, int], ...]:
+        """Byte ranges of the template every message of the stream repeats (all but the stamp and the doubles)."""
+        variable = sorted([(_HEADER, _HEADER + _STAMP.size), *((o, o + 8 * n) for o, n in self.blocks)])
+        spans, start = [], 0
+        for begin, end in variable:
+            if begin > start:
+                spans.append((start, begin))
+            start = end
+        if start < len(self.template):
+            spans.append((start, len(self.template)))
+        return tuple(spans)
+
+    def read(self, payload: bytes) -> tuple[int, int, np.ndarray] | None:
+        """(sec, nanosec, the doubles in layout order) of a payload of exactly this layout, else None.
+
+        Nothing is validated beyond the layout: the message built from the values checks them."""
+        if len(payload) != len(self.template):
+            return None
+        template = self.template
+        for begin, end in self.constant_spans:
+            if payload[begin:end] != template[begin:end]:
+                return None
+        sec, nanosec = _STAMP.unpack_from(payload, _HEADER)
+        blocks = [np.frombuffer(payload, dtype="<f8", count=n, offset=o) for o, n in self.blocks]
+        values = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+        values.flags.writeable = False  # as a message's arrays are
+        return sec, nanosec, values
+
+
+@dataclass(frozen=True)
+class StreamCodec(Generic[M]):
+    """A codec for one fixed-layout stream: payloads of the stream's layout are read in place, every other
+    one by ``fallback`` (the general codec), so the same payloads are accepted and refused for the same
+    reasons. ``build(stamp, values)`` makes the message from the doubles (and validates it)."""
+
+    stream: CdrStream
+    fallback: CdrCodec[M]
+    build: Callable[[Stamp, np.ndarray], M] = field(repr=False)
+
+    @property
+    def type_name(self) -> str:
+        return self.fallback.type_name
+
+    @property
+    def max_bytes(self) -> int:
+        return self.fallback.max_bytes
+
+    @property
+    def encoding(self) -> str:
+        return self.fallback.encoding
+
+    def encode(self, message: M) -> bytes:
+        return self.fallback.encode(message)
+
+    def decode(self, payload: bytes, *, key: str) -> M:
+        check_size(key, payload, self.max_bytes)
+        read = self.stream.read(payload)
+        if read is None:
+            return self.fallback.decode(payload, key=key)
+        sec, nanosec, values = read
+        try:
+            return self.build(Stamp(sec, nanosec), values)
+        except InvalidMessage as exc:
+            raise MessageRejected(key, f"invalid {self.type_name}: {exc}") from exc
+
+
+def joint_state_codec(
+    names: Sequence[str], *, position: bool = True, velocity: bool = True, effort: bool = True, frame_id: str = ""
+) -> StreamCodec[JointStateMsg]:
+    """``sensor_msgs/msg/JointState`` as :func:`joint_state_stream` lays it out, fast; any other, as JOINT_STATE."""
+    stream = joint_state_stream(names, position=position, velocity=velocity, effort=effort, frame_id=frame_id)
+    n, present, fixed_names = len(names), (position, velocity, effort), tuple(names)
+    empty = np.zeros(0)
+    empty.flags.writeable = False
+
+    def build(stamp: Stamp, values: np.ndarray) -> JointStateMsg:
+        arrays, start = [], 0
+        for flag in present:
+            arrays.append(values[start : start + n] if flag else empty)
+            start += n if flag else 0
+        if not np.all(np.isfinite(values)):  # refused by the constructor, with its reason
+            return JointStateMsg(stamp, fixed_names, arrays[0], arrays[1], arrays[2], frame_id=frame_id)
+        return _trusted(JointStateMsg, stamp=stamp, name=fixed_names, position=arrays[0], velocity=arrays[1],
+                        effort=arrays[2], frame_id=frame_id)  # fmt: skip
+
+    return StreamCodec(stream, JOINT_STATE, build)
+
+
+def _trusted(kind: type[M], **fields: object) -> M:
+    """A message whose constructor's checks the stream's layout already made: names, frame id and array
+    lengths are the template's (built from a checked message), the doubles finite and read-only float64.
+    Skips only the re-checking, which costs three times the decoding itself."""
+    message = object.__new__(kind)
+    for name, value in fields.items():
+        object.__setattr__(message, name, value)
+    return message
+
+
+def wrench_codec(frame_id: str = "") -> StreamCodec[WrenchMsg]:
+    """``geometry_msgs/msg/WrenchStamped`` as :func:`wrench_stream` lays it out, fast; any other, as WRENCH_STAMPED."""
+
+    def build(stamp: Stamp, v: np.ndarray) -> WrenchMsg:
+        if not np.all(np.isfinite(v)):  # refused by the constructor, with its reason
+            return WrenchMsg(stamp=stamp, frame_id=frame_id, force=v[:3], torque=v[3:])
+        return _trusted(WrenchMsg, stamp=stamp, frame_id=frame_id, force=v[:3], torque=v[3:])
+
+    return StreamCodec(wrench_stream(frame_id), WRENCH_STAMPED, build)
 
 
 def _checked(stream: CdrStream, reference: bytes, example: ArrayLike) -> CdrStream:

@@ -229,7 +229,14 @@ class Received(Generic[T]):
 
 
 class TypedSubscriber(Generic[T]):
-    """Decodes every sample with ``codec``; rejected ones are counted and logged, never raised."""
+    """Decodes every sample with ``codec``; rejected ones are counted and logged, never raised.
+
+    By default zenoh-python runs the callback on a Python thread of its own, fed by zenoh's network
+    thread through a channel: one thread hand-off per sample. ``direct=True`` runs it on the network
+    thread itself (zenoh's ``Callback(indirect=False)``), which saves that hand-off for a 1 kHz stream; the
+    callback must then be short and must never wait on the bus (no query, no blocking put), or it stalls
+    every other sample of the session.
+    """
 
     def __init__(
         self,
@@ -238,12 +245,15 @@ class TypedSubscriber(Generic[T]):
         codec: Codec[T],
         on_message: Callable[[Received[T]], None],
         counters: MessageCounters,
+        *,
+        direct: bool = False,
     ) -> None:
         self.key = key
         self.codec = codec
         self.counters = counters
         self._on_message = on_message
-        self._subscriber = session.declare_subscriber(key, self._on_sample)
+        handler = zenoh.handlers.Callback(self._on_sample, indirect=False) if direct else self._on_sample
+        self._subscriber = session.declare_subscriber(key, handler)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on a zenoh thread: whatever happens here must not propagate.
@@ -280,9 +290,12 @@ def declare_subscriber(
     on_message: Callable[[Received[T]], None],
     *,
     counters: MessageCounters,
+    direct: bool = False,
 ) -> TypedSubscriber[T]:
-    """Subscribe to ``key`` (wildcards allowed) and call ``on_message`` with each accepted message."""
-    return TypedSubscriber(session, key, codec, on_message, counters)
+    """Subscribe to ``key`` (wildcards allowed) and call ``on_message`` with each accepted message.
+
+    ``direct``: run the callback on zenoh's network thread (see :class:`TypedSubscriber`)."""
+    return TypedSubscriber(session, key, codec, on_message, counters, direct=direct)
 
 
 class Latest(Generic[T]):

@@ -66,6 +66,12 @@ class FreshnessMonitor:
     def is_stale(self, now_s: float | None = None) -> bool:
         return self.age_s(now_s) > self.max_age_s
 
+    def stale_at_s(self) -> float:
+        """When the stream turns stale if nothing more arrives (monitor clock [s]); -inf if it never arrived."""
+        with self._lock:
+            last = self._last_s
+        return -math.inf if last is None else last + self.max_age_s
+
     def reset(self) -> None:
         """Forget every sample (e.g. after a fault, so only data newer than the re-enable counts)."""
         with self._lock:
@@ -98,6 +104,13 @@ class FreshnessWatchdog:
         """Names of the stale streams, in declaration order; empty when every stream is fresh."""
         t = self._clock() if now_s is None else now_s
         return tuple(name for name, monitor in self._monitors.items() if monitor.is_stale(t))
+
+    def next_stale_s(self) -> float:
+        """The earliest time at which a stream turns stale if nothing more arrives (monitor clock [s]).
+
+        A loop that sleeps until then checks staleness the moment it happens instead of a period later.
+        -inf when a stream never arrived (stale already), +inf with no streams."""
+        return min((m.stale_at_s() for m in self._monitors.values()), default=math.inf)
 
     def all_fresh(self, now_s: float | None = None) -> bool:
         return not self.stale(now_s)

@@ -5,9 +5,11 @@ One quaternion order is used everywhere in NeedleGuide: ``[x, y, z, w]`` (as ROS
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -81,8 +83,18 @@ def transform_inverse(T: Array) -> Array:
     return make_transform(Rt, -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3]))
 
 
+# One matrix away from a half turn goes to Pinocchio's log3 (about 1 µs against 20 µs for the batched
+# code below, which the 1 kHz simulator pays twice a period); the two agree to round-off (tested). Near a
+# half turn the batched code's choice of axis sign decides, as before.
+_ONE_MATRIX_MIN_COS = math.cos(math.pi - 1e-3)
+
+
 def log_so3(R: Array) -> Array:
     """Rotation vector (axis * angle, angle in [0, pi]) of each rotation matrix."""
+    if np.shape(R) == (3, 3):
+        R = np.asarray(R, dtype=float)
+        if (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0 > _ONE_MATRIX_MIN_COS:
+            return np.asarray(pin.log3(R), dtype=float)
     trace = np.trace(R, axis1=-2, axis2=-1)
     cos_angle = np.clip((trace - 1.0) / 2.0, -1.0, 1.0)
     angle = np.arccos(cos_angle)

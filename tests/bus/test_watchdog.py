@@ -78,3 +78,17 @@ def test_watchdog_names_the_stale_streams() -> None:
     assert watchdog.stale() == ("MTMR/measured_js",)
     watchdog.reset()
     assert len(watchdog.stale()) == 2
+
+
+def test_next_stale_is_when_the_first_fresh_stream_turns_stale() -> None:
+    clock = FakeClock()
+    watchdog = FreshnessWatchdog(
+        [StreamSpec("MTMR/measured_js", 1000.0), StreamSpec("PSM1/measured_cp", 100.0)], clock=clock
+    )
+    assert watchdog.next_stale_s() == -math.inf  # never arrived: stale already
+    watchdog.mark("MTMR/measured_js", 100.0)
+    watchdog.mark("PSM1/measured_cp", 100.001)
+    assert watchdog.next_stale_s() == pytest.approx(100.003)  # the MTM state, 3 ms after its arrival
+    assert not watchdog.stale(watchdog.next_stale_s() - 1e-9)
+    assert watchdog.stale(watchdog.next_stale_s() + 1e-9) == ("MTMR/measured_js",)
+    assert FreshnessWatchdog([]).next_stale_s() == math.inf
