@@ -40,6 +40,16 @@ class Settings(BaseSettings):
     teleoperation_scale: float = Field(default=0.2, gt=0.0, le=1.0)
     guidance_mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
     stale_periods: int = Field(default=3, ge=1, le=100)
+    realtime: bool = Field(
+        default=True,
+        description="the 1 kHz services (sim, guidance) ask for SCHED_FIFO, else a higher priority (nice); "
+        "each reports what it got (app.services.runtime.place_process)",
+    )
+    cpu_layout: Literal["split", "isolated", "off"] = Field(
+        default="split",
+        description="split: guidance and sim each on a CPU of their own, the rest anywhere; isolated: both on "
+        "the last CPU, the rest on the others; off: no CPU affinity",
+    )
     recording_path: Path | None = Field(
         default=None, description="MCAP file the recorder writes; default recordings/needleguide-<time>.mcap"
     )
