@@ -39,7 +39,6 @@ Gains commands are checked by :func:`app.control.validate_gains`; a refused one 
 from __future__ import annotations
 
 import argparse
-import gc
 import math
 import queue
 import sys
@@ -52,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, WRENCH_STAMPED
-from app.bus.cdr_stream import joint_state_stream, wrench_stream
+from app.bus.cdr_stream import joint_state_codec, joint_state_stream, wrench_codec, wrench_stream
 from app.bus.messages import EmptyMsg, JointStateMsg, OperatingStateMsg, PoseMsg, Stamp, WrenchMsg
 from app.bus.schemas import (
     CommandCodec,
@@ -81,7 +80,7 @@ from app.control.teleoperation import rotation_angle
 from app.errors import NeedleGuideError
 from app.kinematics.se3 import Array, make_transform, matrix_from_quaternion_xyzw
 from app.models import build_mtm_model, load_mtm
-from app.services.runtime import ServiceContext, pace, run_service
+from app.services.runtime import GcPacer, Placement, ServiceContext, run_service
 from app.services.settings import Settings
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 
@@ -91,6 +90,8 @@ DVRK_ROS_RATE_HZ = 100.0  # the real dVRK publishes its ROS topics at 100 Hz by 
 MTM_JOINTS = 7
 LOOP_JOIN_TIMEOUT_S = 2.0
 OPTIMUM_MAX_AGE_S = 3.0  # [s] three of the optimiser's 1 s republications missed: its target is no longer trusted
+TIMER_SLACK_PERIODS = 0.5  # [periods] late an MTM state may be before the timer runs a period without it
+STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the check is "older than", strictly)
 
 
 @dataclass(frozen=True)
@@ -175,6 +176,13 @@ class GuidanceLoop:
             ]
         )
         self.hand_max_age_s = s.stale_periods / state_rate
+        # A period runs as soon as a new MTM state arrives (no timer between the sample and its command);
+        # without one for (1 + TIMER_SLACK_PERIODS) periods, or when a stream turns stale, the timer runs it.
+        self._mtm_arrived = threading.Event()
+        # The 1 kHz inputs as the simulated dVRK lays them out decode in place; any other layout (a real
+        # dVRK's names or frame ids) takes the general decoder: the same messages are accepted either way.
+        self.mtm_js_codec = joint_state_codec(self.joint_names)
+        self.mtm_cf_codec = wrench_codec(f"{robot.mtm}_tip")
         self.mtm_js: Latest[JointStateMsg] = Latest(self.watchdog.monitor(robot.mtm_measured_js))
         self.psm_cp: Latest[PoseMsg] = Latest(self.watchdog.monitor(robot.psm_measured_cp))
         self.mtm_cf: Latest[WrenchMsg] = Latest()
@@ -204,6 +212,10 @@ class GuidanceLoop:
         self.loops = 0
         self.input_stamp_s: float | None = None  # stamp of the MTM state the current period used
         self.deadline_misses = 0
+        self.input_periods = 0  # periods started by a new MTM state
+        self.timer_periods = 0  # periods started by the timer (no new MTM state, or a stream turning stale)
+        self.gc = GcPacer()
+        self.placement: Placement | None = None
         self.gains_refused = 0
         self.last_gains_refusal = ""
         self.enables_refused = 0
@@ -215,12 +227,24 @@ class GuidanceLoop:
 
         ctx, robot, app = self.ctx, self.ctx.keys.robot, self.ctx.keys.app
         subs: list[Any] = [
-            declare_subscriber(ctx.session, robot.mtm_measured_js, JOINT_STATE, self._on_mtm_js, counters=ctx.counters),
+            declare_subscriber(
+                ctx.session,
+                robot.mtm_measured_js,
+                self.mtm_js_codec,
+                self._on_mtm_js,
+                counters=ctx.counters,
+                direct=True,
+            ),
             declare_subscriber(
                 ctx.session, robot.psm_measured_cp, POSE_STAMPED, self.psm_cp.update, counters=ctx.counters
             ),
             declare_subscriber(
-                ctx.session, robot.mtm_body_measured_cf, WRENCH_STAMPED, self.mtm_cf.update, counters=ctx.counters
+                ctx.session,
+                robot.mtm_body_measured_cf,
+                self.mtm_cf_codec,
+                self.mtm_cf.update,
+                counters=ctx.counters,
+                direct=True,
             ),
             declare_subscriber(
                 ctx.session, robot.mtm_operating_state, OPERATING_STATE, self.mtm_ready.update, counters=ctx.counters
@@ -265,6 +289,7 @@ class GuidanceLoop:
             )
             return
         self.mtm_js.update(received)
+        self._mtm_arrived.set()
 
     def _on_command(self, message: Payload) -> None:
         if isinstance(message, Gains):
@@ -308,6 +333,10 @@ class GuidanceLoop:
             "passivity_tank": self.tank_on,
             "loops": self.loops,
             "deadline_misses": self.deadline_misses,
+            "input_periods": self.input_periods,
+            "timer_periods": self.timer_periods,
+            "placement": "not applied" if self.placement is None else self.placement.describe(),
+            **self.gc.config_values(),
         }
 
     def _set_config(self, values: Mapping[str, ConfigValue]) -> dict[str, ConfigValue]:
@@ -522,21 +551,49 @@ class GuidanceLoop:
         )
         self._publish_state(out, fault, stats)
 
+    def _next_timer_s(self, start_s: float) -> float:
+        """When the timer runs the next period if no MTM state arrives first (monotonic [s]).
+
+        A period after the last one, but not before (1 + TIMER_SLACK_PERIODS) periods after the newest MTM
+        state, so the jitter of a 1 kHz stream does not add a period; and at the latest the moment an input
+        turns stale, so the watchdog trips then and not up to a period later."""
+        latest = self.mtm_js.get()
+        after_input = -math.inf if latest is None else latest.arrival_s + (1.0 + TIMER_SLACK_PERIODS) * self.period_s
+        timer = max(start_s + self.period_s, after_input)
+        stale_at = self.watchdog.next_stale_s()
+        return min(timer, stale_at + STALE_WAKE_MARGIN_S) if stale_at > start_s else timer
+
     def run(self) -> None:
-        """The paced loop; returns when ``ctx.stop`` is set."""
-        next_deadline = time.monotonic() + self.period_s
+        """The loop: a period per MTM state as it arrives, else per timer; returns when ``ctx.stop`` is set.
+
+        A period misses its deadline when its work ends more than one period after what started it (the
+        MTM state's arrival, or the timer's due time)."""
+        timer_s = time.monotonic() + self.period_s
         while not self.ctx.stop.is_set():
-            self.period(time.monotonic())
+            wait_s = timer_s - time.monotonic()
+            by_input = self._mtm_arrived.wait(wait_s) if wait_s > 0.0 else self._mtm_arrived.is_set()
+            self._mtm_arrived.clear()
+            start_s = time.monotonic()
+            latest = self.mtm_js.get()
+            due_s = latest.arrival_s if by_input and latest is not None else timer_s
+            self.period(start_s)
             self.loops += 1
-            if time.monotonic() > next_deadline:
+            if by_input:
+                self.input_periods += 1
+            else:
+                self.timer_periods += 1
+            end_s = time.monotonic()
+            if end_s > due_s + self.period_s:
                 self.deadline_misses += 1
-            next_deadline = pace(self.period_s, next_deadline)
+            timer_s = self._next_timer_s(start_s)
+            self.gc.after_period(end_s, timer_s)
 
 
 def _body(ctx: ServiceContext) -> None:
     loop = GuidanceLoop(ctx)
+    loop.placement = ctx.placement
     loop.subscribe()
-    gc.freeze()  # what start-up built is permanent: later collections skip it and pause the loop less
+    loop.gc.start()
     failure: list[BaseException] = []
 
     def run() -> None:

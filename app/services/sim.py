@@ -1,14 +1,17 @@
 """The simulated dVRK service: the keys and bytes of a real dVRK behind zenoh-bridge-ros2dds.
 
 Runs :class:`~app.sim.dvrk.SimulatedDvrk` (MTM plant, operator's hand, teleoperation, PSM) in real
-time at ``settings.state_rate_hz`` and publishes, with ROS 2 CDR payloads, every period: the MTM's
-``measured_js`` (position, velocity, effort), ``measured_cp``, ``body/measured_cf`` (the hand's true
-wrench, tip axes), ``gripper/measured_js``, and the PSM's ``measured_js``, ``measured_cp``,
+time at ``settings.state_rate_hz`` and publishes, with ROS 2 CDR payloads, every period the guidance
+loop's inputs: the MTM's ``measured_js`` (position, velocity, effort) and ``body/measured_cf`` (the hand's
+true wrench, tip axes); at ``settings.psm_state_rate_hz`` (100 Hz, the dVRK's ROS rate) the MTM's
+``measured_cp`` and ``gripper/measured_js`` and the PSM's ``measured_js``, ``measured_cp``,
 ``jaw/measured_js``; the needle's ``measured_cp`` at 100 Hz; both arms' ``operating_state`` at 10 Hz
-and on change. It obeys ``MTMR/servo_jf``, ``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``,
-``*/state_command``, ``PSM1/servo_cp``, ``PSM1/jaw/servo_jp``, the simulator-only hand
-(``needleguide/sim/hand``) and ``needleguide/command/reset``/``scenario``; its configuration is served
-on ``needleguide/config/sim/get|set``.
+and on change. The loop runs one period per state period: commands queued since the last, the physics
+steps due by the wall clock (at most ``MAX_CATCH_UP_STEPS``), the publications, then a sleep to the next
+deadline; garbage is collected only in that sleep's slack (:class:`~app.services.runtime.GcPacer`).
+It obeys ``MTMR/servo_jf``, ``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``, ``*/state_command``,
+``PSM1/servo_cp``, ``PSM1/jaw/servo_jp``, the simulator-only hand (``needleguide/sim/hand``) and
+``needleguide/command/reset``/``scenario``; its configuration is served on ``needleguide/config/sim/get|set``.
 
 Zenoh calls the subscribers on its own threads; they only decode, check and queue. The loop thread
 owns the simulation: each period it applies the queued commands in arrival order, steps, publishes.
@@ -32,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, STATE_COMMAND, WRENCH_STAMPED
-from app.bus.cdr_stream import joint_state_stream, pose_stream, wrench_stream
+from app.bus.cdr_stream import joint_state_codec, joint_state_stream, pose_stream, wrench_stream
 from app.bus.codec import Codec
 from app.bus.errors import MessageRejected
 from app.bus.messages import JointStateMsg, OperatingState, OperatingStateMsg, PoseMsg, Stamp, StringStampedMsg
@@ -41,7 +44,7 @@ from app.bus.session import EVENT, STATE, Received, TypedPublisher
 from app.errors import NeedleGuideError
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import Array
-from app.services.runtime import ServiceContext, pace, run_service
+from app.services.runtime import GcPacer, ServiceContext, pace, run_service
 from app.services.settings import Settings
 from app.sim.dvrk import DvrkState, InvalidSimCommand, SimulatedDvrk
 from app.sim.mtm_plant import HOLD_TIMEOUT_S, PLANT_PERIOD_S
@@ -166,16 +169,19 @@ class StateStreams:
         }
 
     def publish(self, state: DvrkState, stamp: Stamp, *, psm: bool = True) -> None:
-        """The MTM's streams every period; the PSM's when ``psm`` (they run at ``psm_state_rate_hz``)."""
+        """The guidance loop's inputs (MTM ``measured_js``, ``body/measured_cf``) every period; the rest when
+        ``psm``, at ``psm_state_rate_hz`` (the dVRK's ROS rate): the PSM's streams and the MTM's pose and
+        gripper, which only the UI and the recorder read. Each 1 kHz message costs the simulator, the router
+        and every subscriber a share of the period."""
         p = self.pub
         p["mtm_js"].put_bytes(
             self.mtm_js.encode(stamp, np.concatenate((state.q_mtm, state.qd_mtm, state.effort_mtm_Nm)))
         )
-        p["mtm_cp"].put_bytes(self.mtm_cp.encode(stamp, _pose_values(state.T_mtmbase_mtmtip)))
         p["mtm_cf"].put_bytes(self.wrench.encode(stamp, state.wrench_hand_tip))
-        p["gripper"].put_bytes(self.one_joint["gripper"].encode(stamp, [state.gripper_rad]))
         if not psm:
             return
+        p["mtm_cp"].put_bytes(self.mtm_cp.encode(stamp, _pose_values(state.T_mtmbase_mtmtip)))
+        p["gripper"].put_bytes(self.one_joint["gripper"].encode(stamp, [state.gripper_rad]))
         p["psm_js"].put_bytes(self.psm_js.encode(stamp, np.concatenate((state.q_psm, state.qd_psm))))
         p["psm_cp"].put_bytes(self.psm_cp.encode(stamp, _pose_values(state.T_psmbase_psmtip)))
         p["jaw"].put_bytes(self.one_joint["jaw"].encode(stamp, [state.jaw_rad]))
@@ -221,6 +227,7 @@ class SimService:
     ctx: ServiceContext
     core: SimulatedDvrk = field(init=False)
     counts: LoopCounts = field(default_factory=LoopCounts)
+    gc: GcPacer = field(default_factory=GcPacer)
 
     def __post_init__(self) -> None:
         settings = self.ctx.settings
@@ -259,12 +266,16 @@ class SimService:
         def queue(received: Received[M]) -> None:
             self._queue(received.key, lambda: handle(received.message))
 
-        subscriber = declare_subscriber(self.ctx.session, key, codec, queue, counters=self.ctx.counters)
+        # On zenoh's network thread (direct): the callback only decodes and queues, and a 1 kHz command stream
+        # then costs no thread hand-off per sample.
+        subscriber = declare_subscriber(self.ctx.session, key, codec, queue, counters=self.ctx.counters, direct=True)
         self.ctx.on_close(subscriber.close)
 
     def _declare_subscribers(self) -> None:
         robot, app, core = self.ctx.keys.robot, self.ctx.keys.app, self.core_proxy
-        self._subscribe(robot.mtm_servo_jf, SERVO_JF, lambda m: core().command_efforts(_fresh(m).effort))
+        efforts = joint_state_codec(self.core.plant.joint_names, position=False, velocity=False)  # the guidance's
+        servo_jf = Checked(efforts, SERVO_JF.check)
+        self._subscribe(robot.mtm_servo_jf, servo_jf, lambda m: core().command_efforts(_fresh(m).effort))
         self._subscribe(
             robot.mtm_body_servo_cf, WRENCH_STAMPED, lambda m: core().command_body_wrench(_fresh(m).as_vector())
         )
@@ -363,6 +374,8 @@ class SimService:
             "late_periods": self.counts.late_periods,
             "dropped_steps": self.counts.dropped_steps,
             "rejected_messages": self.ctx.counters.total_rejected(),
+            "placement": "not applied" if self.ctx.placement is None else self.ctx.placement.describe(),
+            **self.gc.config_values(),
         }
 
     def set_config(self, values: Mapping[str, ConfigValue]) -> dict[str, ConfigValue]:
@@ -402,6 +415,7 @@ class SimService:
         steps = 0
         deadline = start_s + period_s
         state = self.core.step()
+        self.gc.start()  # a full collection of the start-up heap takes ~30 ms: 30 periods without state
         while not self.ctx.stop.is_set():
             self._drain()
             due = round((time.monotonic() - start_s) / PLANT_PERIOD_S) - steps
@@ -415,8 +429,10 @@ class SimService:
             steps += due
             self._publish(state, needle_every, status_every, psm_every)
             self.counts.periods += 1
-            if time.monotonic() > deadline:
+            now_s = time.monotonic()
+            if now_s > deadline:
                 self.counts.late_periods += 1
+            self.gc.after_period(now_s, deadline + period_s)
             deadline = pace(period_s, deadline)
 
     def _publish(self, state: DvrkState, needle_every: int, status_every: int, psm_every: int) -> None:

@@ -48,7 +48,8 @@ from app.control.step_response import NOMINAL_Q_MTM_DEG
 from app.kinematics.se3 import make_transform
 from app.models import build_mtm_model, load_mtm
 from app.services.guidance import couple_at
-from app.services.runtime import pace
+from app.services.runtime import pace, place_process
+from app.services.settings import Settings
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 from tests.services.support import EVENT_TIMEOUT_S, START_TIMEOUT_S, Inbox, ServiceProcess
 
@@ -91,6 +92,7 @@ class RobotPlayer:
     """The dVRK side at 1 kHz in a thread; the MTM stream can stop or turn to NaN (``mode``)."""
 
     def __init__(self, session: zenoh.Session, names: tuple[str, ...]) -> None:
+        self.names = names
         self.payloads = {"good": _joint_state_payload(Q_MTM, names), "nan": _nan_joint_state_payload(names)}
         self.mode = "good"  # good | nan | stop
         self.psm_cp = POSE_STAMPED.encode(PoseMsg.from_transform(T_PSM, stamp=Stamp.now()))
@@ -115,7 +117,9 @@ class RobotPlayer:
         while not self._stop.is_set():
             mode = self.mode
             if mode != "stop":
-                self.pubs["mtm"].put_bytes(self.payloads[mode])
+                # A good sample is stamped as it is sent: the guidance refuses MTM state older than 50 ms by its stamp.
+                payload = _joint_state_payload(Q_MTM, self.names) if mode == "good" else self.payloads[mode]
+                self.pubs["mtm"].put_bytes(payload)
                 now = time.monotonic()
                 self.gaps += now - self.last_mtm_put_s > 3 * PERIOD_S
                 self.last_mtm_put_s = now
@@ -166,6 +170,7 @@ class PlayerProcess:
 
 def _player_main(endpoint: str) -> None:
     names = tuple(j.name for j in load_mtm().joints)
+    place_process("sim", Settings(connect=endpoint))  # the robot's stand-in: placed as the simulated dVRK is
     with open_session(connect=endpoint) as session:
         player = RobotPlayer(session, names)
         print("ready", flush=True)
