@@ -319,7 +319,12 @@ def _cmd_bench(args: argparse.Namespace) -> None:
     if args.what == "bus":
         from app.services.bench import run_bus_benchmark
 
-        payload = run_bus_benchmark(duration_s=3.0 if args.quick else args.duration, stale_periods=args.stale_periods)
+        payload = run_bus_benchmark(
+            duration_s=3.0 if args.quick else args.duration,
+            stale_periods=args.stale_periods,
+            ui=not args.no_ui,
+            viewers=args.viewers,
+        )
         _emit(payload, args.json, lambda p: json.dumps(_jsonable(p), indent=2))
         return
     from app.benchmarks import run_benchmarks
@@ -439,6 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
     p.add_argument("--duration", type=float, default=10.0, help="bus: seconds recorded")
     p.add_argument("--stale-periods", type=int, default=3, help="bus: the guidance watchdog's limit [periods]")
+    p.add_argument("--no-ui", action="store_true", help="bus: without the dashboard and the API")
+    p.add_argument("--viewers", type=int, default=1, help="bus: websocket viewers connected to the dashboard")
     p = add("campaign", _cmd_campaign, "faults, bad input, load and soak against the running system, with figures")
     p.add_argument("--minutes", type=float, default=30.0, help="wall-clock budget; the soak gets what is left")
     p.add_argument("--short", action="store_true", help="the CI version of every item (minutes, not hours)")
