@@ -32,6 +32,7 @@ __all__ = [
     "BULK",
     "DEFAULT_ROUTER_ENDPOINT",
     "EVENT",
+    "SAFETY",
     "SERVO",
     "STATE",
     "ConfigHandlers",
@@ -152,8 +153,11 @@ class QoS:
 STATE = QoS(express=True, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.INTERACTIVE_HIGH)
 # 1 kHz commands to the arms (servo_jf, body/servo_cf, servo_cp): as STATE, at the highest priority.
 SERVO = QoS(express=True, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.REAL_TIME)
-# Rare messages that must arrive (hold, state_command, operator commands, grasp taken, outcome, optimum).
+# Rare messages that must arrive (state_command, operator commands, grasp taken, outcome, optimum).
 EVENT = QoS(express=True, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.INTERACTIVE_LOW)
+# Rare safety commands to an arm (CRTK hold, free): must arrive, and not behind the 1 kHz streams on a busy
+# link (as EVENT's low priority would be: seen to add ~80 ms to a hold on a loaded machine).
+SAFETY = QoS(express=True, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.REAL_TIME)
 # Large, replaceable payloads (the cost map): batched, low priority, dropped under congestion.
 BULK = QoS(express=False, congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.DATA_LOW)
 

@@ -153,7 +153,7 @@ class GuidanceLoop:
     """State machine and per-period work of the guidance (module docstring)."""
 
     def __init__(self, ctx: ServiceContext) -> None:
-        from app.bus.session import EVENT, SERVO, STATE, Latest, declare_publisher
+        from app.bus.session import SAFETY, SERVO, STATE, Latest, declare_publisher
 
         self.ctx = ctx
         s = ctx.settings
@@ -198,8 +198,8 @@ class GuidanceLoop:
         else:
             self.servo_pub = declare_publisher(ctx.session, robot.mtm_body_servo_cf, WRENCH_STAMPED, qos=SERVO)
             self.servo_stream = wrench_stream()
-        self.hold_pub = declare_publisher(ctx.session, robot.mtm_hold, EMPTY, qos=EVENT)
-        self.free_pub = declare_publisher(ctx.session, robot.mtm_free, EMPTY, qos=EVENT)
+        self.hold_pub = declare_publisher(ctx.session, robot.mtm_hold, EMPTY, qos=SAFETY)
+        self.free_pub = declare_publisher(ctx.session, robot.mtm_free, EMPTY, qos=SAFETY)
         self.state_pub = declare_publisher(ctx.session, app.guidance_state, JsonCodec(GuidanceState), qos=STATE)
         for pub in (self.servo_pub, self.hold_pub, self.free_pub, self.state_pub):
             ctx.on_close(pub.close)

@@ -6,9 +6,10 @@ loop's inputs: the MTM's ``measured_js`` (position, velocity, effort) and ``body
 true wrench, tip axes); at ``settings.psm_state_rate_hz`` (100 Hz, the dVRK's ROS rate) the MTM's
 ``measured_cp`` and ``gripper/measured_js`` and the PSM's ``measured_js``, ``measured_cp``,
 ``jaw/measured_js``; the needle's ``measured_cp`` at 100 Hz; both arms' ``operating_state`` at 10 Hz
-and on change. The loop runs one period per state period: commands queued since the last, the physics
-steps due by the wall clock (at most ``MAX_CATCH_UP_STEPS``), the publications, then a sleep to the next
-deadline; garbage is collected only in that sleep's slack (:class:`~app.services.runtime.GcPacer`).
+and on change. Each period starts on the clock with the publications (the state computed for that instant
+during the period before), then applies the commands queued since and steps the physics to the next
+period's instant (at most ``MAX_CATCH_UP_STEPS`` steps; beyond, steps are dropped and counted), then sleeps;
+garbage is collected only in that sleep's slack (:class:`~app.services.runtime.GcPacer`).
 It obeys ``MTMR/servo_jf``, ``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``, ``*/state_command``,
 ``PSM1/servo_cp``, ``PSM1/jaw/servo_jp``, the simulator-only hand (``needleguide/sim/hand``) and
 ``needleguide/command/reset``/``scenario``; its configuration is served on ``needleguide/config/sim/get|set``.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -216,7 +218,7 @@ def _pose_values(T: Array) -> Array:
 @dataclass
 class LoopCounts:
     periods: int = 0
-    late_periods: int = 0  # periods whose work ended after their deadline
+    late_periods: int = 0  # periods whose work ran into the next period (its state then goes out late)
     dropped_steps: int = 0  # physics steps skipped when the loop fell too far behind the wall clock
 
 
@@ -411,14 +413,21 @@ class SimService:
         needle_every = max(1, round(self.ctx.settings.state_rate_hz / NEEDLE_RATE_HZ))
         psm_every = max(1, round(self.ctx.settings.state_rate_hz / self.ctx.settings.psm_state_rate_hz))
         status_every = max(1, round(self.ctx.settings.state_rate_hz / OPERATING_STATE_RATE_HZ))
-        start_s = time.monotonic()
-        steps = 0
-        deadline = start_s + period_s
-        state = self.core.step()
+        # Each period publishes, at its start, the state computed for that instant during the period before,
+        # then applies the commands queued since and steps the physics to the next period's instant: the
+        # state goes out on the clock (as a robot samples its encoders), whatever the step costs, and a
+        # command that arrives within a period acts at the next step, as before.
         self.gc.start()  # a full collection of the start-up heap takes ~30 ms: 30 periods without state
+        start_s = time.monotonic()
+        state = self.core.step()
+        steps = 1  # physics steps taken (or dropped) since start_s; the state is the one due at start_s + period
+        deadline = start_s + period_s
         while not self.ctx.stop.is_set():
+            next_deadline = pace(period_s, deadline)
+            self._publish(state, needle_every, status_every, psm_every)
+            os.sched_yield()  # zenoh's sending thread, at this thread's (real-time) priority, sends them now
             self._drain()
-            due = round((time.monotonic() - start_s) / PLANT_PERIOD_S) - steps
+            due = round((time.monotonic() - start_s) / PLANT_PERIOD_S) + 1 - steps
             if due > MAX_CATCH_UP_STEPS:
                 self.counts.dropped_steps += due - MAX_CATCH_UP_STEPS
                 steps += due - MAX_CATCH_UP_STEPS
@@ -427,13 +436,12 @@ class SimService:
             for _ in range(due):
                 state = self.core.step()
             steps += due
-            self._publish(state, needle_every, status_every, psm_every)
             self.counts.periods += 1
             now_s = time.monotonic()
-            if now_s > deadline:
+            if now_s > next_deadline:  # the work ran into the next period: its state goes out late
                 self.counts.late_periods += 1
-            self.gc.after_period(now_s, deadline + period_s)
-            deadline = pace(period_s, deadline)
+            self.gc.after_period(now_s, next_deadline)
+            deadline = next_deadline
 
     def _publish(self, state: DvrkState, needle_every: int, status_every: int, psm_every: int) -> None:
         stamp = Stamp.now()

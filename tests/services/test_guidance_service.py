@@ -6,6 +6,7 @@ both operating states at 10 Hz. Every wait is on a received message (or a config
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import threading
@@ -162,6 +163,10 @@ class PlayerProcess:
         self.process.stdin.flush()
         return float(self.process.stdout.readline().split()[1])
 
+    def last_hold(self) -> float:
+        """When the robot side last received ``MTMR/hold`` (monotonic [s]; -inf if never): the arm's view."""
+        return self.set("hold")
+
     def close(self) -> int:
         gaps = self.set("quit")
         self.process.wait(10.0)
@@ -173,13 +178,22 @@ def _player_main(endpoint: str) -> None:
     place_process("sim", Settings(connect=endpoint))  # the robot's stand-in: placed as the simulated dVRK is
     with open_session(connect=endpoint) as session:
         player = RobotPlayer(session, names)
+        holds = [-math.inf]  # arrivals of MTMR/hold here, at the arm, as the simulated dVRK would see them
+        hold_sub = declare_subscriber(
+            session, ROBOT.mtm_hold, EMPTY, lambda r: holds.append(r.arrival_s), counters=MessageCounters(),
+            direct=True,
+        )  # fmt: skip
         print("ready", flush=True)
         for line in sys.stdin:
             command = line.strip()
             if command == "quit":
+                hold_sub.close()
                 player.close()
                 print("gaps", player.gaps, flush=True)
                 return
+            if command == "hold":
+                print("hold", holds[-1], flush=True)
+                continue
             previous = player.mode
             player.mode = command
             time.sleep(3 * PERIOD_S)  # the period that read the old mode has finished by now
@@ -351,15 +365,18 @@ def test_a_stopped_mtm_stream_trips_the_watchdog_and_only_re_enable_resumes(rig:
         rig.engage()
         holds_before, states_before = len(rig.holds), len(rig.states)
         t_last = rig.player.set("stop")
-        t_hold, _ = rig.holds.wait_for(lambda m: True, after=holds_before)
+        rig.holds.wait_for(lambda m: True, after=holds_before)
         t_fault, faulted = rig.states.wait_for(lambda s: _watchdog(s) and _zero(s), after=states_before)
+        t_hold = rig.player.last_hold()  # the hold as the arm received it (this process decodes 2 kHz)
         if t_hold > t_last:  # not a trip of its own before the stream stopped
             break
         rig.player.set("good")
     else:
         raise AssertionError("the watchdog kept tripping before the stream was stopped")
     trip_s, hold_s = t_fault - t_last, t_hold - t_last
-    print(f"\nwatchdog: last MTM sample -> zero-cue state {1e3 * trip_s:.1f} ms, -> hold {1e3 * hold_s:.1f} ms")
+    print(
+        f"\nwatchdog: last MTM sample -> zero-cue state {1e3 * trip_s:.1f} ms, -> hold at the arm {1e3 * hold_s:.1f} ms"
+    )
     assert trip_s < 3 * PERIOD_S + WATCHDOG_SLACK_S and hold_s < 3 * PERIOD_S + WATCHDOG_SLACK_S
     assert not faulted.enabled and faulted.status == "stale_input"
     # No more efforts once faulted; fresh data alone does not resume.
