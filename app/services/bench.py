@@ -25,7 +25,6 @@ import contextlib
 import itertools
 import os
 import struct
-import subprocess
 import sys
 import tempfile
 import threading
@@ -45,6 +44,7 @@ from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec, NeedleNudg
 from app.errors import NeedleGuideError
 from app.services.harness import HeadlessSystem
 from app.services.launcher import Launcher
+from app.services.router import router_process
 from app.services.settings import Settings
 
 __all__ = ["BUS_TARGETS", "run_bus_benchmark"]
@@ -57,7 +57,6 @@ NUDGE_M = 5e-4
 TRIPS = ("watchdog", "link delay")  # faults the bench clears with guidance_enable (and counts), as an operator
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 CONFIG_TIMEOUT_S = 10.0
-ROUTER_STOP_TIMEOUT_S = 5.0
 START_TIMEOUT_S = 180.0  # the front door's imports alone take a minute on a busy 2-core machine
 
 
@@ -178,39 +177,6 @@ def _connect_viewers(port: int, count: int, log: Callable[[str], None]) -> list[
     return viewers
 
 
-def _start_router(stack: contextlib.ExitStack, endpoint: str) -> tuple[subprocess.Popen[str], str]:
-    """The system's router as a process of its own (app.services.router), stopped with the stack; how it is
-    placed. Not embedded here: this process decodes two 1 kHz streams in Python, and an embedded router's
-    network threads would wait on that."""
-    from app.services.router import READY_LINE
-
-    process = subprocess.Popen(
-        [sys.executable, "-m", "app.services.router", "--listen", endpoint], stderr=subprocess.PIPE, text=True
-    )
-    stack.callback(_stop, process)
-    assert process.stderr is not None
-    for line in process.stderr:
-        if line.startswith(READY_LINE):
-            threading.Thread(target=_forward, args=(process.stderr,), daemon=True).start()
-            return process, line.strip().split("(", 1)[-1].rstrip(")")
-        sys.stderr.write(line)
-    raise RuntimeError(f"the router process exited with code {process.wait()} before listening on {endpoint}")
-
-
-def _forward(stream: Any) -> None:
-    for line in stream:
-        sys.stderr.write(line)
-
-
-def _stop(process: subprocess.Popen[str]) -> None:
-    process.terminate()
-    try:
-        process.wait(ROUTER_STOP_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
-
-
 def _config(system: HeadlessSystem, service: ServiceName) -> dict[str, Any]:
     """A service's configuration values, or {} when it does not answer in time (a figure then reads None)."""
     from app.bus.session import get_config
@@ -253,7 +219,9 @@ def run_bus_benchmark(
         tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="needleguide-bench-"))
         stack.enter_context(_stdout_to_stderr())
         system = HeadlessSystem(settings, services=services)
-        router, router_scheduling = _start_router(stack, system.endpoint)
+        # The router as a process of its own: this one decodes two 1 kHz streams in Python, and an embedded
+        # router's network threads would wait on that (app.services.router).
+        router = stack.enter_context(router_process(system.endpoint))
         dashboard_port = free_tcp_port()
         env = {
             "NEEDLEGUIDE_DASHBOARD_PORT": str(dashboard_port),
@@ -329,7 +297,7 @@ def run_bus_benchmark(
         "placement": {
             "guidance": guidance_config.get("placement"),
             "sim": sim_after.get("placement"),
-            "router": router_scheduling,
+            "router": router.placement,
         },
         "gc": {
             name: {k: config.get(k) for k in ("gc_collections", "gc_max_pause_ms")}
