@@ -4,8 +4,11 @@ Start with ``python -m app.services.guidance [--connect tcp/127.0.0.1:7447] [--m
 (or ``needleguide service guidance``). The only publisher of commands to the master (``MTMR/servo_jf`` or
 ``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``).
 
-Each period (``settings.guidance_rate_hz``, paced by :func:`app.services.runtime.pace`, in its own thread)
-the loop samples the newest inputs the subscribers stored — it never waits on a message or on the optimiser:
+A period runs, in the loop's own thread, as soon as a new ``MTMR/measured_js`` arrives (its subscriber, on
+zenoh's network thread, stores it and wakes the loop: no timer between a state and its command); when none
+came for 1.5 periods of ``settings.guidance_rate_hz``, or the moment an input turns stale, the timer runs
+one (so a 100 Hz ROS stream still gets commands at the loop rate). Each period samples the newest inputs
+the subscribers stored — it never waits on a message or on the optimiser:
 ``MTMR/measured_js`` (and ``MTMR/body/measured_cf`` as the hand wrench w_h if fresh), ``PSM1/measured_cp``,
 both arms' ``operating_state`` and the newest ``needleguide/optimiser/optimum``. The target is eq. (18):
 the optimum's ``T_psmbase_tip`` mapped to the MTM with the teleoperation scale and the coupling latched at
@@ -30,7 +33,9 @@ States, each period:
 - engaged: the cue.
 
 The state goes out every period on ``needleguide/guidance/state`` with the loop's timing (``stats``:
-latency from the MTM sample's arrival to the command's publication, deadline misses, rejected inputs).
+latency from the MTM sample's arrival to the command's publication; deadline misses, periods whose work
+ended more than a period after what started them; rejected inputs). The process runs real-time where
+permitted (:func:`app.services.runtime.place_process`) and collects garbage only between periods.
 ``enabled`` is true while the cue is live or could be (engaged); ``fault`` says why not otherwise.
 Gains commands are checked by :func:`app.control.validate_gains`; a refused one is logged and counted
 (``gains_refused`` in the config) and the gains in use stay.
