@@ -43,13 +43,14 @@ SERVICE_NAMES: tuple[ServiceName, ...] = (
     "tracker",
 )
 
-CommandName = Literal["accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "scenario"]
+CommandName = Literal["accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "run_stitch", "scenario"]
 COMMAND_NAMES: tuple[CommandName, ...] = (
     "accept_grasp",
     "gains",
     "guidance_enable",
     "needle_nudge",
     "reset",
+    "run_stitch",
     "scenario",
 )
 
@@ -217,6 +218,11 @@ class AppKeys:
         return self._key("stitch", "outcome")
 
     @property
+    def stitch_refused(self) -> str:
+        """Why the grasp service will not run a ``run_stitch`` (payload :class:`~app.bus.schemas.StitchRefused`)."""
+        return self._key("stitch", "refused")
+
+    @property
     def sim_hand(self) -> str:
         """The simulated operator's hand (simulator only; payload :class:`~app.bus.schemas.SimHand`)."""
         return self._key("sim", "hand")
@@ -264,6 +270,7 @@ class AppKeys:
             "guidance_state": self.guidance_state,
             "grasp_taken": self.grasp_taken,
             "stitch_outcome": self.stitch_outcome,
+            "stitch_refused": self.stitch_refused,
             "sim_hand": self.sim_hand,
         }
         out.update({f"command_{name}": self.command(name) for name in COMMAND_NAMES})

@@ -50,9 +50,11 @@ __all__ = [
     "Payload",
     "Pose",
     "Reset",
+    "RunStitch",
     "Scenario",
     "SimHand",
     "StitchOutcome",
+    "StitchRefused",
     "StitchTrace",
     "decode",
     "encode",
@@ -275,12 +277,54 @@ class StitchOutcome(Payload):
     peak_joint_speed_rad_s: Annotated[float, Field(ge=0.0)] | None = None
     peak_joint_speed_joint: JointIndex | None = None
     trace: StitchTrace | None = None
+    # Added in v1 with ``run_stitch`` (older senders leave them out: an accepted grasp, no speed flag).
+    # ``kind``: "accepted" (the stitch of an accepted grasp, which the records keep) or "preview" (the answer to
+    # the ``run_stitch`` with ``request_id``; never an attempt's outcome). ``near_singular``: some revolute joint
+    # went faster than its dVRK maximum (app.sim.stitch_execution.DVRK_PSM_MAX_JOINT_SPEED); the joint whose
+    # peak is the largest fraction of its maximum, that peak [rad/s] and that maximum [rad/s].
+    kind: Literal["accepted", "preview"] = "accepted"
+    request_id: Name | None = None
+    near_singular: bool | None = None
+    near_singular_joint: JointIndex | None = None
+    near_singular_speed_rad_s: Annotated[float, Field(ge=0.0)] | None = None
+    near_singular_limit_rad_s: Annotated[float, Field(gt=0.0)] | None = None
+
+    @model_validator(mode="after")
+    def _preview_answers_a_request(self) -> Self:
+        if (self.kind == "preview") != (self.request_id is not None):
+            raise ValueError("a preview carries the request_id of its run_stitch, an accepted stitch none")
+        if self.near_singular and self.near_singular_joint is None:
+            raise ValueError("a near-singular stitch names its joint (near_singular_joint)")
+        return self
+
+
+class StitchRefused(Payload):
+    """``needleguide/stitch/refused``: the grasp service will not run the ``run_stitch`` ``request_id``, and why.
+
+    ``code``: "invalid_z" (z outside the grasp box of eq. 12), "no_optimum" (no z given and no feasible z* yet),
+    "busy" (the preview queue is full) or "error" (the stitch failed to run; the service logged it)."""
+
+    stamp: Stamp
+    request_id: Name
+    code: Literal["invalid_z", "no_optimum", "busy", "error"]
+    reason: Text
 
 
 class AcceptGrasp(Payload):
     """``needleguide/command/accept_grasp``: close the jaws and take the current grasp."""
 
     stamp: Stamp
+
+
+class RunStitch(Payload):
+    """``needleguide/command/run_stitch``: play the post-grasp stitch from grasp ``z`` without grasping.
+
+    ``z`` [n, alpha] defaults to the optimiser's current z*. The grasp service answers with a
+    :class:`StitchOutcome` of ``kind`` "preview" carrying ``request_id``, or a :class:`StitchRefused`."""
+
+    stamp: Stamp
+    request_id: Name
+    z: GraspZ | None = None
 
 
 class Gains(Payload):
@@ -376,6 +420,7 @@ COMMAND_SCHEMAS: dict[CommandName, type[Payload]] = {
     "guidance_enable": GuidanceEnable,
     "needle_nudge": NeedleNudge,
     "reset": Reset,
+    "run_stitch": RunStitch,
     "scenario": Scenario,
 }
 

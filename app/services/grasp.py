@@ -9,6 +9,15 @@ training records keep (minimum joint-limit margin, peak joint speed; :func:`app.
 and a resampled joint trace for the dashboard's plots. The work runs in
 this process's own thread: a stitch takes a fraction of a second of computation, which must never sit
 in the guidance loop's process.
+
+On ``needleguide/command/run_stitch`` (the operator's "Run stitch") it plays the stitch from a grasp z
+(default: the optimiser's current z*) without judging any grasp: the outcome goes out on
+``needleguide/stitch/outcome`` with ``kind`` "preview" and the command's ``request_id``, so the records
+never take it for an attempt's. A request it will not run (z outside the grasp box, no z* yet, the
+preview queue full) is counted on the command's key, logged, and answered on ``needleguide/stitch/refused``.
+``execute_grasp`` takes 0.3-3 s on the shared 2-core machine (1 kHz CLIK over the stitch's duration),
+so the zenoh callback only queues the request: a worker thread of its own runs it, and an accept
+never waits behind a preview.
 """
 
 from __future__ import annotations
@@ -16,23 +25,43 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from typing import Literal
 
 import numpy as np
 
 from app.bus.cdr import JOINT_STATE, POSE_STAMPED
 from app.bus.messages import JointStateMsg, PoseMsg
-from app.bus.schemas import AcceptGrasp, Branch, GraspTaken, JsonCodec, Optimum, StitchOutcome, StitchTrace
+from app.bus.schemas import (
+    AcceptGrasp,
+    Branch,
+    GraspTaken,
+    JsonCodec,
+    Optimum,
+    RunStitch,
+    StitchOutcome,
+    StitchRefused,
+    StitchTrace,
+)
 from app.control.grasp_acceptance import GraspAttempt, attempt_grasp
-from app.errors import NeedleGuideError
+from app.errors import InvalidGraspError, NeedleGuideError
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import Array, transform_inverse
 from app.services.runtime import ServiceContext, run_service
 from app.services.settings import Settings
-from app.sim.stitch_execution import GraspExecution, stitch_figures
+from app.sim.stitch_execution import GraspExecution, execute_grasp, stitch_figures
 
-__all__ = ["GraspReferee", "main", "stitch_outcome"]
+__all__ = ["GraspReferee", "PreviewRefused", "main", "stitch_outcome"]
 
 MAX_STATE_AGE_S = 0.5  # PSM and needle poses older than this are not judged
+PREVIEW_QUEUE = 2  # run_stitch requests waiting behind the one running; more are refused (each takes ~1 s)
+
+
+class PreviewRefused(NeedleGuideError):
+    """A ``run_stitch`` the grasp service will not run: no z* to default to, or too many queued."""
+
+    def __init__(self, code: Literal["no_optimum", "busy"], message: str) -> None:
+        self.code = code
+        super().__init__(message)
 
 
 class GraspReferee:
@@ -50,9 +79,17 @@ class GraspReferee:
         self._optimum = declare_latest(ctx.session, app.optimiser_optimum, JsonCodec(Optimum), counters=ctx.counters)
         self._taken = declare_publisher(ctx.session, app.grasp_taken, JsonCodec(GraspTaken), qos=EVENT)
         self._outcome = declare_publisher(ctx.session, app.stitch_outcome, JsonCodec(StitchOutcome), qos=EVENT)
+        self._refused = declare_publisher(ctx.session, app.stitch_refused, JsonCodec(StitchRefused), qos=EVENT)
         self._requests: queue.Queue[AcceptGrasp] = queue.Queue(maxsize=4)
+        self._previews: queue.Queue[RunStitch] = queue.Queue(maxsize=PREVIEW_QUEUE)
+        self.previews_run = 0
+        self.previews_refused = 0
+        self.last_preview_s: float | None = None  # execute_grasp time of the latest preview [s]
         self._command = declare_subscriber(
             ctx.session, app.command("accept_grasp"), JsonCodec(AcceptGrasp), self._on_accept, counters=ctx.counters
+        )
+        self._run_stitch = declare_subscriber(
+            ctx.session, app.command("run_stitch"), JsonCodec(RunStitch), self._on_run_stitch, counters=ctx.counters
         )
         for closer in (
             self._psm_cp,
@@ -61,7 +98,9 @@ class GraspReferee:
             self._optimum,
             self._taken,
             self._outcome,
+            self._refused,
             self._command,
+            self._run_stitch,
         ):
             ctx.on_close(closer.close)
 
@@ -70,6 +109,13 @@ class GraspReferee:
             self._requests.put_nowait(received.message)  # type: ignore[attr-defined]
         except queue.Full:
             self.ctx.log.warning("accept_grasp dropped: %d attempts already queued", self._requests.maxsize)
+
+    def _on_run_stitch(self, received: object) -> None:
+        request: RunStitch = received.message  # type: ignore[attr-defined]
+        try:
+            self._previews.put_nowait(request)
+        except queue.Full:
+            self._refuse(request, PreviewRefused("busy", f"{PREVIEW_QUEUE} stitch previews already queued; try again"))
 
     def run(self) -> None:
         while not self.ctx.stop.is_set():
@@ -81,6 +127,74 @@ class GraspReferee:
                 self.judge()
             except NeedleGuideError as exc:
                 self.ctx.log.warning("accept_grasp refused: %s", exc)
+
+    def run_previews(self) -> None:
+        """The preview worker: one ``run_stitch`` at a time, until ``ctx.stop``; nothing it meets stops it."""
+        while not self.ctx.stop.is_set():
+            try:
+                request = self._previews.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            try:
+                self.preview(request)
+            except NeedleGuideError as exc:
+                self._refuse(request, exc)
+            except Exception as exc:  # a bug in the stitch must not end the worker: count it, answer, go on
+                self.ctx.counters.handler_error(self.ctx.keys.app.command("run_stitch"), exc)
+                self._refuse(request, exc, counted=True)
+
+    def start(self) -> list[threading.Thread]:
+        """Start the accept and preview workers (daemon threads that end with ``ctx.stop``)."""
+        threads = [
+            threading.Thread(target=self.run, name="grasp-referee", daemon=True),
+            threading.Thread(target=self.run_previews, name="grasp-preview", daemon=True),
+        ]
+        for thread in threads:
+            thread.start()
+        return threads
+
+    # ------------------------------------------------------------------ one preview
+    def preview_z(self, request: RunStitch) -> Array:
+        """The grasp to preview: the request's z, else z*; InvalidGraspError outside the grasp box."""
+        if request.z is not None:
+            z = np.asarray(request.z, dtype=float)
+        else:
+            z_star = self.z_star()
+            if z_star is None:
+                raise PreviewRefused("no_optimum", "no feasible optimum z* yet: give z = [n, alpha]")
+            z = z_star
+        return self.problem.manifold.check(z)
+
+    def preview(self, request: RunStitch) -> StitchOutcome:
+        """Run the stitch from the requested grasp and publish it as a preview outcome."""
+        z = self.preview_z(request)
+        started = time.perf_counter()
+        execution = execute_grasp(self.problem, z)
+        self.last_preview_s = time.perf_counter() - started
+        outcome = stitch_outcome(execution, (float(z[0]), float(z[1])), kind="preview", request_id=request.request_id)
+        self._outcome.put(outcome)
+        self.previews_run += 1
+        self.ctx.log.info(
+            "run_stitch %s at z = [%.4f, %.4f]: %s in %.2f s",
+            request.request_id,
+            z[0],
+            z[1],
+            "limit contact" if outcome.joint_limit_hit else "near-singular" if outcome.near_singular else "clear",
+            self.last_preview_s,
+        )
+        return outcome
+
+    def _refuse(self, request: RunStitch, error: Exception, *, counted: bool = False) -> None:
+        reason = str(error) or type(error).__name__
+        self.previews_refused += 1
+        if not counted:  # the counters log it (rate-limited) with the key
+            self.ctx.counters.reject(self.ctx.keys.app.command("run_stitch"), f"run_stitch refused: {reason}")
+        code: Literal["invalid_z", "no_optimum", "busy", "error"] = (
+            "invalid_z" if isinstance(error, InvalidGraspError) else getattr(error, "code", "error")
+        )
+        self._refused.put(
+            StitchRefused(stamp=time.time(), request_id=request.request_id, code=code, reason=reason[:512])
+        )
 
     # ------------------------------------------------------------------ one attempt
     def _fresh(self, latest: object, what: str) -> object:
@@ -100,7 +214,8 @@ class GraspReferee:
         self._publish(attempt)
         return attempt
 
-    def _z_star(self) -> Array | None:
+    def z_star(self) -> Array | None:
+        """The optimiser's newest feasible z*, or None."""
         received = self._optimum.get()
         if received is None or not received.message.feasible or received.message.z_star is None:
             return None
@@ -110,7 +225,7 @@ class GraspReferee:
         acc = attempt.acceptance
         z = acc.z_taken
         batch = self.problem.cost.evaluate(self.problem.manifold.clip(z))
-        z_star = self._z_star()
+        z_star = self.z_star()
         distance = 0.0
         if z_star is not None:
             T_a, T_b = self.problem.manifold.T_needle_tip(z), self.problem.manifold.T_needle_tip(z_star)
@@ -145,12 +260,25 @@ def _vector6(row: Array) -> tuple[float, float, float, float, float, float]:
     return tuple(float(v) for v in row)  # type: ignore[return-value]
 
 
-def stitch_outcome(execution: GraspExecution, z: tuple[float, float], *, stamp: float | None = None) -> StitchOutcome:
-    """The ``stitch/outcome`` payload of one executed stitch, its record figures and its trace."""
+def stitch_outcome(
+    execution: GraspExecution,
+    z: tuple[float, float],
+    *,
+    stamp: float | None = None,
+    kind: Literal["accepted", "preview"] = "accepted",
+    request_id: str | None = None,
+) -> StitchOutcome:
+    """The ``stitch/outcome`` payload of one executed stitch, its record figures, its flags and its trace."""
     summary = execution.summary()
     figures = stitch_figures(execution.run)
     hit = figures.joint_limit_hit
     return StitchOutcome(
+        kind=kind,
+        request_id=request_id,
+        near_singular=figures.near_singular_joint is not None,
+        near_singular_joint=figures.near_singular_joint,
+        near_singular_speed_rad_s=figures.near_singular_speed_rad_s if figures.near_singular_joint else None,
+        near_singular_limit_rad_s=figures.near_singular_limit_rad_s if figures.near_singular_joint else None,
         stamp=time.time() if stamp is None else stamp,
         success=not hit,
         reason=f"joints {summary['saturated_joints']} saturated" if hit else None,
@@ -175,10 +303,10 @@ def stitch_outcome(execution: GraspExecution, z: tuple[float, float], *, stamp: 
 def _body(ctx: ServiceContext) -> None:
     problem = GraspProblem.from_name(ctx.settings.scenario)
     referee = GraspReferee(ctx, problem)
-    worker = threading.Thread(target=referee.run, name="grasp-referee", daemon=True)
-    worker.start()
+    workers = referee.start()
     ctx.stop.wait()
-    worker.join(timeout=5.0)
+    for worker in workers:
+        worker.join(timeout=5.0)
 
 
 def main(settings: Settings) -> int:

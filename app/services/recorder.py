@@ -48,6 +48,7 @@ from app.bus.schemas import (
     Payload,
     SimHand,
     StitchOutcome,
+    StitchRefused,
 )
 from app.errors import NeedleGuideError
 from app.services.runtime import ServiceContext, run_service
@@ -123,6 +124,7 @@ _APP_MODELS: Mapping[str, type[Payload]] = {
     "guidance_state": GuidanceState,
     "grasp_taken": GraspTaken,
     "stitch_outcome": StitchOutcome,
+    "stitch_refused": StitchRefused,
     "sim_hand": SimHand,
 }
 

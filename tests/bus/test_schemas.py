@@ -29,8 +29,10 @@ from app.bus.schemas import (
     Optimum,
     Payload,
     Reset,
+    RunStitch,
     Scenario,
     StitchOutcome,
+    StitchRefused,
     StitchTrace,
     decode,
     encode,
@@ -102,7 +104,22 @@ SAMPLES: list[Payload] = [
     Config(service="guidance", values={"force_cap_N": 3.0, "enabled": True, "profile": "paper", "k": [1.0, 2.0]}),
     ConfigSet(values={"force_cap_N": 2.5}),
     ConfigError(reason="force_cap_N must be positive"),
+    RunStitch(stamp=1.0, request_id="r-1", z=(0.3, 0.1)),
+    RunStitch(stamp=1.0, request_id="r-2"),  # z defaults to z*
+    StitchRefused(stamp=1.0, request_id="r-1", code="invalid_z", reason="z outside the grasp box"),
 ]
+PREVIEW = StitchOutcome(
+    **{
+        **SAMPLES[6].model_dump(),
+        "kind": "preview",
+        "request_id": "r-1",
+        "near_singular": True,
+        "near_singular_joint": 1,
+        "near_singular_speed_rad_s": 6.3,
+        "near_singular_limit_rad_s": 3.14,
+    }
+)
+SAMPLES.append(PREVIEW)
 
 
 @pytest.mark.parametrize("message", SAMPLES, ids=lambda m: type(m).__name__)
@@ -173,6 +190,12 @@ def test_oversized_is_rejected_before_parsing() -> None:
         lambda: StitchOutcome(**{**SAMPLES[6].model_dump(), "min_limit_margin": 0.6}),  # beyond mid-range
         lambda: StitchOutcome(**{**SAMPLES[6].model_dump(), "peak_joint_speed_joint": 7}),  # no joint 7
         lambda: Optimum(**{**SAMPLES[1].model_dump(), "history": [{"z": (0.0, 0.0), "H": 1.0}] * 257}),
+        lambda: StitchOutcome(**{**PREVIEW.model_dump(), "request_id": None}),  # a preview answers a request
+        lambda: StitchOutcome(**{**SAMPLES[6].model_dump(), "request_id": "r-1"}),  # an accepted one does not
+        lambda: StitchOutcome(**{**PREVIEW.model_dump(), "near_singular_joint": None}),  # flagged on no joint
+        lambda: RunStitch(stamp=1.0, request_id="../x"),
+        lambda: RunStitch(stamp=1.0, request_id="r", z=(float("nan"), 0.0)),
+        lambda: StitchRefused(stamp=1.0, request_id="r", code="nope", reason="?"),  # type: ignore[arg-type]
     ],
 )
 def test_invalid_payloads_cannot_be_built(build) -> None:  # type: ignore[no-untyped-def]
