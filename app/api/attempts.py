@@ -84,6 +84,8 @@ class AttemptTracker:
             _log.exception("recording a grasp taken failed")
 
     def on_outcome(self, outcome: StitchOutcome) -> None:
+        if outcome.kind == "preview":  # a "Run stitch" from z* or a chosen z: no attempt grasped anything
+            return
         try:
             with self._lock:
                 attempt = self.db.current()

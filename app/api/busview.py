@@ -2,14 +2,16 @@
 which services are alive, the commands it may send, and queries of the services' configurations.
 
 Zenoh calls back on its own threads; everything here is guarded by one condition variable, which also
-lets a request wait for the next grasp taken or stitch outcome after it sent ``accept_grasp``.
+lets a request wait for the next grasp taken or stitch outcome after it sent ``accept_grasp``, or for the
+answer to its ``run_stitch`` (a preview outcome or a refusal with its request id) among the last few.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 from app.bus.counters import MessageCounters
@@ -25,6 +27,7 @@ from app.bus.schemas import (
     Optimum,
     Payload,
     StitchOutcome,
+    StitchRefused,
 )
 
 if TYPE_CHECKING:
@@ -34,6 +37,7 @@ __all__ = ["BusView", "Stamped"]
 
 M = TypeVar("M", bound=Payload)
 SUBSCRIBER_WAIT_S = 1.0  # a command publisher waits this long for the service's subscriber to match
+RECENT = 16  # messages each slot keeps, so a waiter that matches on a field misses none that came in a burst
 
 
 class Stamped(Generic[M]):
@@ -51,6 +55,10 @@ class _Slot(Generic[M]):
     def __init__(self) -> None:
         self.latest: Stamped[M] | None = None
         self.seq = 0
+        self.recent: deque[Stamped[M]] = deque(maxlen=RECENT)
+
+
+Wait = tuple["_Slot[Any]", int, Callable[[Any], bool]]  # (slot, after this seq, predicate)
 
 
 class BusView:
@@ -68,6 +76,7 @@ class BusView:
         self.guidance: _Slot[GuidanceState] = _Slot()
         self.taken: _Slot[GraspTaken] = _Slot()
         self.outcome: _Slot[StitchOutcome] = _Slot()
+        self.refused: _Slot[StitchRefused] = _Slot()
         self.on_taken: list[Callable[[GraspTaken], None]] = []
         self.on_outcome: list[Callable[[StitchOutcome], None]] = []
         app = keys.app
@@ -76,9 +85,10 @@ class BusView:
         self._subscribe(app.guidance_state, JsonCodec(GuidanceState), self.guidance, [])
         self._subscribe(app.grasp_taken, JsonCodec(GraspTaken), self.taken, self.on_taken)
         self._subscribe(app.stitch_outcome, JsonCodec(StitchOutcome), self.outcome, self.on_outcome)
+        self._subscribe(app.stitch_refused, JsonCodec(StitchRefused), self.refused, [])
         self._publishers = {
             name: declare_publisher(session, app.command(name), JsonCodec(COMMAND_SCHEMAS[name]), qos=EVENT)
-            for name in ("accept_grasp", "gains", "scenario")
+            for name in ("accept_grasp", "gains", "run_stitch", "scenario")
         }
         self._closers.extend(pub.close for pub in self._publishers.values())
         watcher = watch_alive(session, app, self._on_alive)
@@ -103,6 +113,7 @@ class BusView:
             with self._changed:
                 slot.seq += 1
                 slot.latest = Stamped(received.message, received.arrival_s, slot.seq)
+                slot.recent.append(slot.latest)
                 self._changed.notify_all()
 
         subscriber = declare_subscriber(self.session, key, codec, keep, counters=self.counters)
@@ -125,16 +136,31 @@ class BusView:
         with self._changed:
             return slot.seq
 
-    def wait_after(self, slot: _Slot[M], seq: int, timeout_s: float) -> M | None:
-        """The first message on ``slot`` numbered after ``seq``, or None after ``timeout_s``."""
+    def wait_after(
+        self, slot: _Slot[M], seq: int, timeout_s: float, match: Callable[[M], bool] | None = None
+    ) -> M | None:
+        """The newest message on ``slot`` numbered after ``seq`` (with ``match``: the first such that matches),
+        or None after ``timeout_s``."""
+        if match is None:
+            found = self.wait_first([(slot, seq, lambda _m: True)], timeout_s, newest=True)
+        else:
+            found = self.wait_first([(slot, seq, match)], timeout_s)
+        return None if found is None else found[1]
+
+    def wait_first(self, waits: Sequence[Wait], timeout_s: float, *, newest: bool = False) -> tuple[int, Any] | None:
+        """(index into ``waits``, message): the first message numbered after its wait's seq that its predicate
+        accepts, on any of the slots (``newest``: the newest one instead), or None after ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         with self._changed:
-            while slot.seq <= seq:
+            while True:
+                for index, (slot, seq, predicate) in enumerate(waits):
+                    candidates = [s for s in slot.recent if s.seq > seq and predicate(s.message)]
+                    if candidates:
+                        return index, (candidates[-1] if newest else candidates[0]).message
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return None
                 self._changed.wait(remaining)
-            return slot.latest.message if slot.latest is not None else None
 
     # ------------------------------------------------------------------ commands and config
     def send(self, name: CommandName, message: Payload) -> bool:

@@ -39,7 +39,8 @@ def accept(
         raise UpstreamTimeout(f"no grasp taken within {ctx.api.accept_timeout_s:g} s")
     outcome = None
     if wait_stitch and taken.accepted:
-        outcome = bus.wait_after(bus.outcome, outcome_seq, ctx.api.stitch_timeout_s)
+        # A "Run stitch" preview may come in between: only the stitch of an accepted grasp answers this.
+        outcome = bus.wait_after(bus.outcome, outcome_seq, ctx.api.stitch_timeout_s, lambda o: o.kind == "accepted")
         if outcome is None:
             raise UpstreamTimeout(f"no stitch outcome within {ctx.api.stitch_timeout_s:g} s")
     return AcceptResult(
