@@ -11,13 +11,14 @@ from __future__ import annotations
 import re
 import threading
 import time
+import uuid
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from app.bus.schemas import AcceptGrasp, Gains, GuidanceEnable, Payload, Reset, Scenario, SimHand
+from app.bus.schemas import AcceptGrasp, Gains, GuidanceEnable, Payload, Reset, RunStitch, Scenario, SimHand
 from app.control.errors import InvalidGain
 from app.control.gains import ImpedanceGains
 from app.control.safety import SafetyLimits
@@ -49,6 +50,7 @@ class CommandHandlers:
     gains: ImpedanceGains = field(default_factory=ImpedanceGains)
     refused: int = 0
     last_refusal: str | None = None
+    last_stitch_request: str | None = None  # request id of the newest run_stitch sent from here
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def refuse(self, reason: str) -> Outcome:
@@ -110,6 +112,18 @@ class CommandHandlers:
             return Outcome(True, "accept requested: the grasp service judges the tool against the needle")
 
         return self._run(role, "accept_grasp", body)
+
+    def run_stitch(self, role: Role) -> Outcome:
+        """Preview the stitch from z* (``needleguide/command/run_stitch``); the scene plays the answer."""
+
+        def body() -> Outcome:
+            request_id = uuid.uuid4().hex
+            self.publish("run_stitch", RunStitch(stamp=time.time(), request_id=request_id))
+            with self._lock:
+                self.last_stitch_request = request_id
+            return Outcome(True, "stitch requested: the grasp service plays it from z*, the scene shows it")
+
+        return self._run(role, "run_stitch", body)
 
     def reset(self, role: Role) -> Outcome:
         def body() -> Outcome:

@@ -23,7 +23,7 @@ from app.dashboard.roles import PERMISSIONS, Action, Role
 
 __all__ = ["ClientPanel"]
 
-_BUTTONS = frozenset({"accept", "reset", "apply_gains", "let_go"})
+_BUTTONS = frozenset({"accept", "reset", "apply_gains", "let_go", "run_stitch"})
 _DRIVE_HELP = (
     "Drag the **gizmo at the tool**: it is your hand on the simulated master (eq. 18 maps it to the MTM), so "
     "with guidance on you feel, and see, the pull towards z*: the tool settles between your gizmo and the "
@@ -64,6 +64,14 @@ class ClientPanel:
             self._add("guidance", gui.add_checkbox("Guidance on", False, disabled="guidance_enable" not in allowed))
             self._add("accept", gui.add_button("Accept grasp", disabled="accept_grasp" not in allowed))
             self._add("reset", gui.add_button("Reset", disabled="reset" not in allowed))
+            self._add(
+                "run_stitch",
+                gui.add_button(
+                    "Run stitch",
+                    disabled="run_stitch" not in allowed,
+                    hint="Play the post-grasp stitch from z*: flags joint-limit contact and near-singular speeds",
+                ),
+            )
         if "drive" in allowed:
             with gui.add_folder("Drive (your hand on the master)"):
                 gui.add_markdown(_DRIVE_HELP)
@@ -105,6 +113,7 @@ class ClientPanel:
             "reset": "reset",
             "scenario": "set_scenario",
             "let_go": "drive",
+            "run_stitch": "run_stitch",
         }[name]  # type: ignore[return-value]
 
     def _sender_role(self, event: Any) -> Role:
@@ -139,6 +148,7 @@ class ClientPanel:
             "apply_gains": lambda: self._apply_gains(role),
             "scenario": lambda: self.handlers.set_scenario(role, handle.value),
             "let_go": lambda: self._release(role, getattr(event, "client_id", None)),
+            "run_stitch": lambda: self.handlers.run_stitch(role),
         }[name]()
         if outcome.ok:
             with self._lock:

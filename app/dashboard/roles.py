@@ -10,7 +10,7 @@ connection opens, and is fixed for the life of the connection. The dashboard its
 127.0.0.1; it trusts the front door, not the browser.
 
 Permissions are data (:data:`PERMISSIONS`): trainee drives (the hand on the simulated master, guidance
-on/off, accept, reset) and may move the simulated needle; the supervisor also sets gains and changes
+on/off, accept, reset, "Run stitch") and may move the simulated needle; the supervisor also sets gains and changes
 the scenario; the observer sees everything and changes nothing. Moving the needle stands in for the
 needle moving in the tissue (the sim plays the tracker); it is given to the trainee too because
 watching z* and the cost map follow the needle is part of the training, and the records compare each
@@ -40,7 +40,9 @@ __all__ = [
 ROLE_HEADER = "X-NeedleGuide-Role"
 ROLE_QUERY = "role"
 
-Action = Literal["accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "set_gains", "set_scenario"]
+Action = Literal[
+    "accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch", "set_gains", "set_scenario"
+]
 
 
 class Role(StrEnum):
@@ -50,9 +52,9 @@ class Role(StrEnum):
 
 
 PERMISSIONS: Mapping[Role, frozenset[Action]] = {
-    Role.TRAINEE: frozenset({"accept_grasp", "drive", "guidance_enable", "move_needle", "reset"}),
+    Role.TRAINEE: frozenset({"accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch"}),
     Role.SUPERVISOR: frozenset(
-        {"accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "set_gains", "set_scenario"}
+        {"accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch", "set_gains", "set_scenario"}
     ),
     Role.OBSERVER: frozenset(),
 }

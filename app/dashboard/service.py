@@ -6,7 +6,10 @@ scene (:class:`~app.dashboard.painter.ScenePainter`), so a burst of 1 kHz state 
 and the scene never waits on the bus. GUI callbacks run on viser's threads and publish commands
 through :class:`~app.dashboard.commands.CommandHandlers` after the role and value checks; the gizmos a
 trainee drags and the jog keys are :class:`~app.dashboard.driving.DriveControls` (per client, per role),
-the live plots :class:`~app.dashboard.plots.LivePlots` (redrawn from the tick, rate-limited).
+the live plots :class:`~app.dashboard.plots.LivePlots` (redrawn from the tick, rate-limited). A "Run stitch"
+preview outcome (``StitchOutcome.kind`` "preview", from any client or the API) is played in the scene by
+:class:`~app.dashboard.stitch_preview.StitchPlayback`, one frame per tick: the instrument and the needle
+follow the trace, live PSM and needle updates wait, and the live pose returns when it is over.
 
 Port: ``NEEDLEGUIDE_DASHBOARD_PORT`` (default 8080), or ``port=`` to :func:`main`. viser moves to the
 next port when one is taken; the dashboard refuses that instead (the front door proxies a fixed port).
@@ -36,6 +39,7 @@ from app.bus.schemas import (
     Reset,
     Scenario,
     StitchOutcome,
+    StitchRefused,
 )
 from app.bus.session import (
     EVENT,
@@ -58,6 +62,7 @@ from app.dashboard.panel import ClientPanel
 from app.dashboard.plots import LivePlots
 from app.dashboard.roles import Role, role_of
 from app.dashboard.site import initial_camera
+from app.dashboard.stitch_preview import StitchPlayback
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import transform_inverse
 from app.models.registry import list_scenarios
@@ -71,7 +76,7 @@ DEFAULT_PORT = 8080
 PORT_ENV = "NEEDLEGUIDE_DASHBOARD_PORT"
 DEFAULT_RATE_HZ = 60.0  # scene updates per second (the issue asks for >= 30 with five viewers)
 HEATMAP_PERIOD_S = 0.2  # the 2-D map is re-encoded as an image at most 5 times a second
-_COMMANDS = ("accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "scenario")
+_COMMANDS = ("accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "run_stitch", "scenario")
 
 
 def dashboard_port(environ: dict[str, str] | None = None) -> int:
@@ -134,7 +139,11 @@ class Dashboard:
         self.outcome: Latest[StitchOutcome] = declare_latest(
             ctx.session, app.stitch_outcome, JsonCodec(StitchOutcome), counters=c
         )
+        self.refused: Latest[StitchRefused] = declare_latest(
+            ctx.session, app.stitch_refused, JsonCodec(StitchRefused), counters=c
+        )
         self._latests: list[Latest[Any]] = [
+            self.refused,
             self.psm_js,
             self.jaw_js,
             self.needle_cp,
@@ -175,6 +184,8 @@ class Dashboard:
         )
         self.legend = self.server.gui.add_markdown("waiting for the cost map")
         self.grasp_status = self.server.gui.add_markdown("")
+        self.stitch_status = self.server.gui.add_markdown("")  # the "Run stitch" preview: playing, then its flag
+        self.playback: StitchPlayback | None = None
         self.plots = LivePlots(self.server.gui)
         self.drive = DriveControls(
             self.handlers,
@@ -280,6 +291,7 @@ class Dashboard:
 
     def _reload_scenario(self, name: str) -> None:
         self.problem = GraspProblem.from_name(name)
+        self.playback = None  # a preview of the old scenario's stitch
         self._seen.clear()
         self.painter.draw_scenario(self.problem)
         self._frame_camera()
@@ -312,7 +324,7 @@ class Dashboard:
     def _update_scene(self) -> None:
         problem = self.problem
         needle = self._fresh(self.needle_cp)
-        if needle is not None:
+        if needle is not None and self.playback is None:  # a preview being played owns the needle and the PSM
             self.painter.update_needle(needle.to_transform())
         js, jaw = self._fresh(self.psm_js), self._fresh(self.jaw_js)
         if js is not None or jaw is not None:
@@ -324,7 +336,8 @@ class Dashboard:
                 self.instrument = instrument_geometry(
                     problem.kin, latest_js.message.position, jaw_rad=jaw_rad, T_world_base=problem.stitch.T_world_base
                 )
-                self.painter.update_instrument(self.instrument)
+                if self.playback is None:
+                    self.painter.update_instrument(self.instrument)
                 T_needle_tip = transform_inverse(self._T_world_needle()) @ self.instrument.T_world_tip
                 self.current_z = problem.manifold.project(T_needle_tip).z
         optimum = self._fresh(self.optimum)
@@ -344,7 +357,9 @@ class Dashboard:
                 f": {taken.message}" if taken.message else ""
             )
         outcome = self._fresh(self.outcome)
-        if outcome is not None:
+        if outcome is not None and outcome.kind == "preview":
+            self._start_preview(outcome)
+        elif outcome is not None:
             self.grasp_status.content += f"  \nStitch: {'success' if outcome.success else outcome.reason}" + (
                 f"; min limit margin {outcome.min_limit_margin:.1%} (q{outcome.min_limit_margin_joint}), "
                 f"peak joint speed {outcome.peak_joint_speed_rad_s:.2f} rad/s (q{outcome.peak_joint_speed_joint}), "
@@ -352,7 +367,41 @@ class Dashboard:
                 if outcome.min_limit_margin is not None and outcome.peak_joint_speed_rad_s is not None
                 else ""
             )
+        if outcome is not None:
             self.plots.show_stitch(outcome.trace)
+        refused = self._fresh(self.refused)
+        if refused is not None and refused.request_id == self.handlers.last_stitch_request:
+            self.stitch_status.content = f"**Run stitch refused:** {refused.reason}"
+        self._play_preview(time.monotonic())
+
+    # ------------------------------------------------------------------ "Run stitch"
+    def _start_preview(self, outcome: StitchOutcome) -> None:
+        try:
+            self.playback = StitchPlayback(
+                outcome, started_s=time.monotonic(), stitch_duration_s=self.problem.stitch.duration_s
+            )
+        except DashboardError as exc:
+            self.stitch_status.content = f"**Run stitch:** cannot play it: {exc}"
+            return
+        self.stitch_status.content = _preview_text(self.playback, "playing")
+
+    def _play_preview(self, now_s: float) -> None:
+        """One frame of the preview being played; at its end, the live PSM and needle again."""
+        if self.playback is None:
+            return
+        frame = self.playback.frame(now_s)
+        if frame is None:
+            self.stitch_status.content = _preview_text(self.playback, "played")
+            self.playback = None
+            if self.instrument is not None:
+                self.painter.update_instrument(self.instrument)
+            self.painter.update_needle(self._T_world_needle())
+            return
+        stitch = self.problem.stitch
+        self.painter.update_instrument(
+            instrument_geometry(self.problem.kin, frame.q, jaw_rad=0.0, T_world_base=stitch.T_world_base)
+        )
+        self.painter.update_needle(np.asarray(stitch.T_world_needle(frame.s)))
 
     def _update_guidance(self, state: GuidanceState) -> None:
         self.plots.push_force(time.monotonic(), state.wrench, state.force_cap_N)
@@ -418,6 +467,11 @@ class Dashboard:
         for publisher in self._publishers.values():
             publisher.close()
         self.server.stop()
+
+
+def _preview_text(playback: StitchPlayback, state: str) -> str:
+    z = playback.outcome.z
+    return f"**Run stitch** from z = [{z[0]:.3f}, {z[1]:.3f}] ({state}): {playback.flag}"
 
 
 def _body(ctx: ServiceContext, *, port: int, rate_hz: float, on_ready: Callable[[Dashboard], None] | None) -> None:
