@@ -45,7 +45,7 @@ class GuidanceCommand:
 
 
 def _finite(*arrays: Array) -> bool:
-    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+    return all(bool(np.isfinite(np.asarray(a, dtype=float)).all()) for a in arrays)
 
 
 class GuidanceController:

@@ -23,6 +23,7 @@ so self-motion is damped without touching the task dynamics.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import pinocchio as pin
@@ -33,7 +34,7 @@ from app.control.gains import ImpedanceGains
 from app.kinematics.mtm import AnalyticTipState, MtmKinematics, MtmTipState
 from app.kinematics.se3 import Array
 
-__all__ = ["CartesianImpedance", "ImpedanceStep", "NullSpaceGains", "damped_pseudo_inverse"]
+__all__ = ["CartesianImpedance", "ImpedanceStep", "NullSpaceGains", "damped_pseudo_inverse", "symmetric_from_upper"]
 
 
 @dataclass(frozen=True)
@@ -47,10 +48,22 @@ class NullSpaceGains:
 def damped_pseudo_inverse(J: Array, *, singular_value_threshold: float, max_damping: float) -> Array:
     """J^T (J J^T + lambda² I)^{-1} with lambda² = max_damping² (1 - (s_min/s_0)²) when s_min < s_0, else 0."""
     s_min = float(np.linalg.svd(J, compute_uv=False)[-1])
-    lam2 = 0.0
-    if s_min < singular_value_threshold:
-        lam2 = max_damping**2 * (1.0 - (s_min / singular_value_threshold) ** 2)
-    return J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(J.shape[0]))
+    JJt = J @ J.T
+    if s_min < singular_value_threshold:  # undamped, adding 0 I would change no bit: skipped
+        JJt = JJt + max_damping**2 * (1.0 - (s_min / singular_value_threshold) ** 2) * np.eye(J.shape[0])
+    return J.T @ np.linalg.inv(JJt)
+
+
+def symmetric_from_upper(M: Array) -> Array:
+    """The symmetric matrix of M's upper triangle (Pinocchio's crba fills only that), in place."""
+    lower = _strictly_lower(M.shape[0])
+    M[lower] = M.T[lower]
+    return M
+
+
+@cache
+def _strictly_lower(n: int) -> tuple[Array, Array]:
+    return np.tril_indices(n, -1)
 
 
 @dataclass(frozen=True)
@@ -144,8 +157,7 @@ class CartesianImpedance:
         q_rest = q if self.q_rest_mtm is None else self.q_rest_mtm
         v0 = self.null_space.stiffness_1_per_s2 * (q_rest - q) - self.null_space.damping_1_per_s * qd
         v += v0 - J_pinv @ (analytic.J_A @ v0)
-        M = pin.crba(self.model, self.data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = symmetric_from_upper(pin.crba(self.model, self.data, q))
         nle = pin.nonLinearEffects(self.model, self.data, q, qd)  # C q' + g
         tau = M @ v + nle + self.friction * qd - tip.J_tip.T @ w_h
         return ImpedanceStep(analytic=analytic, tip=tip, wrench_guidance_world=w_g, efforts_mtm_Nm=tau)

@@ -71,7 +71,7 @@ class SafeWrench:
 
 
 def _limit_norm(vector: Array, bound: float) -> tuple[Array, bool]:
-    norm = float(np.linalg.norm(vector))
+    norm = math.sqrt(vector.dot(vector))  # np.linalg.norm's own sum for a real vector, without its overhead
     if norm <= bound:
         return vector, False
     return vector * (bound / norm), True
@@ -101,12 +101,7 @@ class WrenchSafetyFilter:
     def apply(self, wrench_world: Array, *, input_stamp_s: float, now_s: float) -> SafeWrench:
         """``input_stamp_s``: time of the oldest input the wrench was computed from."""
         w = np.asarray(wrench_world, dtype=float)
-        if (
-            w.shape != (6,)
-            or not np.all(np.isfinite(w))
-            or not math.isfinite(input_stamp_s)
-            or not math.isfinite(now_s)
-        ):
+        if w.shape != (6,) or not np.isfinite(w).all() or not math.isfinite(input_stamp_s) or not math.isfinite(now_s):
             return self._reject(WrenchStatus.NAN_INPUT, now_s)
         age = now_s - input_stamp_s
         if age > self.limits.max_input_age_s or age < 0.0:

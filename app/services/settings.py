@@ -37,6 +37,13 @@ class Settings(BaseSettings):
     psm_state_rate_hz: float = Field(
         default=100.0, gt=0.0, le=2000.0, description="rate of the PSM state (the dVRK's default ROS rate)"
     )
+    sim_psm_rate_hz: float = Field(
+        default=250.0,
+        gt=0.0,
+        le=1000.0,
+        description="rate at which the simulated dVRK runs teleoperation and its PSM (app.sim.dvrk "
+        "DEFAULT_PSM_RATE_HZ); the MTM plant runs at 1 kHz whatever this is; 1000 runs all of it every period",
+    )
     teleoperation_scale: float = Field(default=0.2, gt=0.0, le=1.0)
     guidance_mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
     stale_periods: int = Field(default=3, ge=1, le=100)

@@ -1,11 +1,12 @@
 """The simulated dVRK service: the keys and bytes of a real dVRK behind zenoh-bridge-ros2dds.
 
 Runs :class:`~app.sim.dvrk.SimulatedDvrk` (MTM plant, operator's hand, teleoperation, PSM) in real
-time at ``settings.state_rate_hz`` and publishes, with ROS 2 CDR payloads, every period the guidance
-loop's inputs: the MTM's ``measured_js`` (position, velocity, effort) and ``body/measured_cf`` (the hand's
-true wrench, tip axes); at ``settings.psm_state_rate_hz`` (100 Hz, the dVRK's ROS rate) the MTM's
-``measured_cp`` and ``gripper/measured_js`` and the PSM's ``measured_js``, ``measured_cp``,
-``jaw/measured_js``; the needle's ``measured_cp`` at 100 Hz; both arms' ``operating_state`` at 10 Hz
+time at ``settings.state_rate_hz`` (teleoperation and the PSM at ``settings.sim_psm_rate_hz``) and
+publishes, with ROS 2 CDR payloads, every period the guidance loop's inputs: the MTM's ``measured_js``
+(position, velocity, effort) and ``body/measured_cf`` (the hand's true wrench, tip axes); at
+``settings.psm_state_rate_hz`` (100 Hz, the dVRK's ROS rate) the MTM's ``measured_cp`` and
+``gripper/measured_js`` and the PSM's ``measured_js``, ``measured_cp``, ``jaw/measured_js``; the needle's
+``measured_cp`` at 100 Hz; both arms' ``operating_state`` at 10 Hz
 and on change. Each period starts on the clock with the publications (the state computed for that instant
 during the period before), then applies the commands queued since and steps the physics to the next
 period's instant (at most ``MAX_CATCH_UP_STEPS`` steps; beyond, steps are dropped and counted), then sleeps;
@@ -45,7 +46,7 @@ from app.bus.schemas import COMMAND_MAX_BYTES, ConfigValue, JsonCodec, NeedleNud
 from app.bus.session import EVENT, STATE, Received, TypedPublisher
 from app.errors import NeedleGuideError
 from app.grasp.problem import GraspProblem
-from app.kinematics.se3 import Array
+from app.kinematics.se3 import Array, transform_inverse
 from app.services.runtime import GcPacer, ServiceContext, pace, run_service
 from app.services.settings import Settings
 from app.sim.dvrk import DvrkState, InvalidSimCommand, SimulatedDvrk
@@ -235,7 +236,7 @@ class SimService:
         settings = self.ctx.settings
         self.scenario = settings.scenario
         self.problem = GraspProblem.from_name(self.scenario)
-        self.core = SimulatedDvrk(self.problem, scale=settings.teleoperation_scale)
+        self.core = self._new_core(self.problem, settings.teleoperation_scale)
         self.arms = {"mtm": ArmStatus(), "psm": ArmStatus()}
         self._inbox: deque[tuple[str, Callable[[], None]]] = deque(maxlen=INBOX_LIMIT)
         self._lock = threading.Lock()
@@ -292,6 +293,9 @@ class SimService:
         self._subscribe(app.command("scenario"), SCENARIO, lambda m: self._rebuild(m.name))
         self._subscribe(app.command("needle_nudge"), NUDGE, self._nudge)
 
+    def _new_core(self, problem: GraspProblem, scale: float) -> SimulatedDvrk:
+        return SimulatedDvrk(problem, scale=scale, psm_rate_hz=self.ctx.settings.sim_psm_rate_hz)
+
     def core_proxy(self) -> SimulatedDvrk:
         return self.core  # looked up when the command runs: a reset replaces the core
 
@@ -341,22 +345,15 @@ class SimService:
             core.release_hand()
 
     def _nudge(self, message: NeedleNudge) -> None:
-        """Move the tracked needle (the sim plays the tracker): a turn about its own centre, then a shift,
-        both in world axes. (The jaw-contact model of the simulated PSM keeps the start pose.)"""
-        from app.grasp.stitch import axis_angle_matrix
-
-        w = np.asarray(message.rotation_rad, dtype=float)
-        angle = float(np.linalg.norm(w))
-        R = axis_angle_matrix(w / angle, angle) if angle > 0.0 else np.eye(3)
-        T = self._T_world_needle.copy()
-        T[:3, :3] = R @ T[:3, :3]
-        T[:3, 3] = T[:3, 3] + np.asarray(message.translation_m, dtype=float)
-        self._T_world_needle = T
+        """Move the needle (the sim plays the tracker, and the needle's owner): the tracked pose it publishes,
+        and the pose the simulated jaws close on and hand grasps aim at (:meth:`SimulatedDvrk.move_needle`)."""
+        self._T_world_needle = nudged(self._T_world_needle, message)
+        self.core.move_needle(transform_inverse(self.problem.stitch.T_world_base) @ self._T_world_needle)
 
     def _rebuild(self, scenario: str) -> None:
         """Back to the start of ``scenario`` (reset, or a scenario command); an unknown name is refused."""
         problem = GraspProblem.from_name(scenario)
-        self.core = SimulatedDvrk(problem, scale=self._scale)
+        self.core = self._new_core(problem, self._scale)
         self.core.set_ready(mtm=self.arms["mtm"].ready, psm=self.arms["psm"].ready)
         self.problem, self.scenario = problem, scenario
         self._T_world_needle = problem.stitch.T_world_needle(0.0)
@@ -368,6 +365,7 @@ class SimService:
         return {
             "scenario": self.scenario,
             "state_rate_hz": float(self.ctx.settings.state_rate_hz),
+            "psm_rate_hz": 1.0 / (self.core.psm_every * PLANT_PERIOD_S),
             "needle_rate_hz": NEEDLE_RATE_HZ,
             "teleoperation_scale": self._scale,
             "teleoperation_enabled": self.core.teleoperation_enabled,
@@ -453,6 +451,19 @@ class SimService:
             self._arm_changed.clear()
             for arm, publisher in self._state_pub.items():
                 publisher.put(self.arms[arm].message(stamp))
+
+
+def nudged(T_world_needle: Array, message: NeedleNudge) -> Array:
+    """The needle pose after a nudge: a turn about its own centre, then a shift, both in world axes."""
+    from app.grasp.stitch import axis_angle_matrix
+
+    w = np.asarray(message.rotation_rad, dtype=float)
+    angle = float(np.linalg.norm(w))
+    R = axis_angle_matrix(w / angle, angle) if angle > 0.0 else np.eye(3)
+    T = T_world_needle.copy()
+    T[:3, :3] = R @ T[:3, :3]
+    T[:3, 3] = T[:3, 3] + np.asarray(message.translation_m, dtype=float)
+    return T
 
 
 def _fresh(message: M) -> M:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from app.errors import NeedleGuideError
 from app.grasp.cost import JointLimits
 from app.kinematics.se3 import Array, orientation_error
 from app.models.pinocchio_models import TOOL_TIP_FRAME
@@ -39,6 +40,18 @@ class ClikOptions:
     gain_per_s: float = 200.0  # CLIK error gain K [1/s], well inside the 1/dt = 1000 stability bound
     singular_threshold: float = 1e-3  # smallest singular value below which the inverse is damped
     max_damping: float = 1e-2
+
+    def every(self, periods: int) -> ClikOptions:
+        """The same loop run once every ``periods`` periods: dt that many times longer and the gain K' with
+        (1 - K' n dt) = (1 - K dt)^n, so a held target's error shrinks per n periods as n steps of this loop
+        shrink it (exactly where J is constant over the n periods; the ratio is 0.8^n at the defaults)."""
+        if periods < 1:
+            raise NeedleGuideError(f"periods must be at least 1, got {periods!r}")
+        if periods == 1:
+            return self  # (1 - 0.8) / dt is not 200 to the last bit
+        contraction = (1.0 - self.gain_per_s * self.dt_s) ** periods
+        dt_s = self.dt_s * periods
+        return ClikOptions(dt_s, (1.0 - contraction) / dt_s, self.singular_threshold, self.max_damping)
 
 
 @dataclass

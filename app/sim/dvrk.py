@@ -16,8 +16,17 @@ What the arm controller does, as a dVRK MTM does it:
 Teleoperation starts aligned (R_c maps the PSM's start orientation to the MTM's, R_align = I, as in
 :mod:`app.sim.episode`). A direct ``servo_cp``/jaw command takes the PSM over from teleoperation; once
 such commands stop for ``external_timeout_s`` teleoperation restarts, re-aligning and latching anew,
-so the PSM does not jump back. The needle sits at the stitch start (s = 0); the PSM starts
-``standoff_m`` behind the first reachable of a few grasps, with that grasp's orientation.
+so the PSM does not jump back. The needle sits at the stitch start (s = 0) until :meth:`SimulatedDvrk.move_needle`
+moves it (the jaws then close on it where it is); the PSM starts ``standoff_m`` behind the first reachable of a
+few grasps, with that grasp's orientation.
+
+Rates. The MTM plant, the hand and the arm controller run every 1 ms period (the guidance loop's inputs);
+teleoperation and the PSM run every n-th period (``psm_rate_hz``, default ``DEFAULT_PSM_RATE_HZ``): the
+dVRK publishes the PSM at 100 Hz and nothing at 1 kHz reads it, and the two were over half the step's cost.
+Teleoperation computes its target at the first period of each group of n, from the MTM pose then, and the
+PSM steps once at the group's last period over n ms (:meth:`app.sim.clik.ClikOptions.every`: the error of a
+held target shrinks per n ms as n 1 ms steps would shrink it), so the PSM's state is always that of the
+plant's instant or at most n - 1 periods older. ``psm_rate_hz=1000`` is the former 1 kHz PSM.
 """
 
 from __future__ import annotations
@@ -38,12 +47,14 @@ from app.grasp.problem import GraspProblem
 from app.kinematics.mtm import MtmKinematics, wrench_body_from_world
 from app.kinematics.se3 import Array
 from app.models import build_mtm_model, load_mtm
+from app.sim.clik import ClikOptions
 from app.sim.episode import psm_grasp_pose
-from app.sim.mtm_plant import MtmPlant
+from app.sim.mtm_plant import PLANT_PERIOD_S, MtmPlant
 from app.sim.operator import HandParameters, SimulatedOperator
-from app.sim.psm_sim import NeedleInReach, PsmSim
+from app.sim.psm_sim import NeedleInReach, PsmSim, PsmState
 
 __all__ = [
+    "DEFAULT_PSM_RATE_HZ",
     "DEFAULT_STANDOFF_M",
     "EXTERNAL_TIMEOUT_S",
     "MAX_EFFORT_NM",
@@ -57,6 +68,9 @@ DEFAULT_STANDOFF_M = 0.020  # [m] the PSM starts 2 cm behind a grasp, along its 
 EXTERNAL_TIMEOUT_S = 0.1  # [s] direct PSM commands older than this hand the PSM back to teleoperation
 # [N·m] per joint. An assumption (no public MTM current limits): above the ~3.4 N·m gravity load at home.
 MAX_EFFORT_NM = 5.0
+# [Hz] teleoperation and the simulated PSM: 4 ms, under half the 10 ms between the dVRK's PSM publications
+# (Settings.psm_state_rate_hz), so each published PSM state is at most 3 ms old; 1000 runs them every period.
+DEFAULT_PSM_RATE_HZ = 250.0
 _START_GRASPS = ((0.5, 0.0), (0.15, 0.6), (0.3, 0.0), (0.7, 0.0), (0.5, 0.8), (0.5, -0.8))
 _GIVE_UP_MARGIN_S = 6.0  # the hand closes wherever it is this long after its reach should have ended
 
@@ -123,7 +137,11 @@ class SimulatedDvrk:
         standoff_m: float = DEFAULT_STANDOFF_M,
         max_effort_Nm: float = MAX_EFFORT_NM,
         external_timeout_s: float = EXTERNAL_TIMEOUT_S,
+        psm_rate_hz: float = DEFAULT_PSM_RATE_HZ,
     ) -> None:
+        if not (math.isfinite(psm_rate_hz) and 0.0 < psm_rate_hz <= 1.0 / PLANT_PERIOD_S):
+            raise InvalidSimCommand(f"psm_rate_hz must be in (0, {1.0 / PLANT_PERIOD_S:g}] Hz, got {psm_rate_hz!r}")
+        self.psm_every = max(1, round(1.0 / (psm_rate_hz * PLANT_PERIOD_S)))  # plant periods per PSM step
         self.problem = problem
         self.max_effort_Nm = max_effort_Nm
         self.external_timeout_s = external_timeout_s
@@ -135,10 +153,13 @@ class SimulatedDvrk:
         q_psm0 = _start_psm(problem, standoff_m)
         self.hand_params = HandParameters()
         self.psm = PsmSim(
-            problem.psm, problem.limits, q0_psm=q_psm0, needle=NeedleInReach(problem.manifold, self.T_base_needle)
-        )
+            problem.psm, problem.limits, q0_psm=q_psm0, options=ClikOptions().every(self.psm_every),
+            needle=NeedleInReach(problem.manifold, self.T_base_needle),
+        )  # fmt: skip
+        self._psm_state: PsmState = self.psm.state()
+        self._steps = 0  # plant periods stepped
         T_mtm0 = self.kin.tip_pose(q_mtm0)
-        R_c = T_mtm0[:3, :3] @ self.psm.tip_pose()[:3, :3].T
+        R_c = T_mtm0[:3, :3] @ self._psm_state.T_base_tip[:3, :3].T
         self._mapping = MasterSlaveMapping(R_c, np.zeros(3), np.eye(3), scale)
         self.teleop: Teleoperation | None = Teleoperation(self._mapping)
         self.teleoperation_enabled = True
@@ -184,6 +205,14 @@ class SimulatedDvrk:
     def _restart_teleoperation(self) -> None:
         self.teleop = Teleoperation(self._mapping)
 
+    def move_needle(self, T_psmbase_needle: ArrayLike) -> None:
+        """The needle is now at this pose (PSM base frame): grasps and the jaw contact use it from now on."""
+        T = np.asarray(T_psmbase_needle, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise InvalidSimCommand("the needle pose must be a finite 4x4 transform")
+        self.T_base_needle = T.copy()
+        self.psm.needle = NeedleInReach(self.problem.manifold, self.T_base_needle)
+
     # -------------------------------------------------------------------------------- MTM commands
 
     def gravity(self) -> Array:
@@ -193,11 +222,11 @@ class SimulatedDvrk:
     def command_efforts(self, tau_mtm_Nm: ArrayLike) -> None:
         """``servo_jf``: 7 joint efforts [N·m], clipped at the effort cap; ignored while the MTM is not ready."""
         tau = np.asarray(tau_mtm_Nm, dtype=float)
-        if tau.shape != (7,) or not np.all(np.isfinite(tau)):
+        if tau.shape != (7,) or not np.isfinite(tau).all():
             raise InvalidSimCommand(f"servo_jf needs 7 finite efforts [N·m], got shape {tau.shape}")
         if not self.mtm_ready:
             return
-        self._effort = np.clip(tau, -self.max_effort_Nm, self.max_effort_Nm)
+        self._effort = np.minimum(np.maximum(tau, -self.max_effort_Nm), self.max_effort_Nm)  # np.clip, cheaper
         self.plant.command_efforts(self._effort)
         self.mode = MtmMode.EFFORT
 
@@ -269,7 +298,7 @@ class SimulatedDvrk:
     # -------------------------------------------------------------------------------------- the step
 
     def step(self) -> DvrkState:
-        """One period: hand, arm controller, MTM plant, teleoperation, PSM."""
+        """One period: hand, arm controller, MTM plant; teleoperation and PSM at their rate (module docstring)."""
         self._act_hand()
         if self.mode is MtmMode.FREE:
             self._effort = self.gravity()
@@ -277,8 +306,13 @@ class SimulatedDvrk:
         self.plant.step(self._wrench_hand_world)
         tip = self.kin.tip_state(self.plant.q_mtm, self.plant.qd_mtm)
         self._T_mtm, self._twist_mtm = tip.T_base_tip, tip.twist_tip
-        self._teleoperate()
-        psm = self.psm.step()
+        phase = self._steps % self.psm_every
+        self._steps += 1
+        if phase == 0:
+            self._teleoperate()
+        if phase == self.psm_every - 1:
+            self._psm_state = self.psm.step()
+        psm = self._psm_state
         effort = self.gravity() if self.plant.in_hold else self._effort
         return DvrkState(
             t_s=self.t_s, q_mtm=self.plant.q_mtm.copy(), qd_mtm=self.plant.qd_mtm.copy(), effort_mtm_Nm=effort.copy(),
@@ -303,7 +337,7 @@ class SimulatedDvrk:
             return
         command = self.teleop.update(
             T_mtmbase_mtmtip=self._T_mtm, gripper_rad=self.gripper_rad, clutch_pressed=False,
-            T_psmbase_psmtip_measured=self.psm.tip_pose(),
+            T_psmbase_psmtip_measured=self._psm_state.T_base_tip,
         )  # fmt: skip
         if command.servo_cp is not None:
             self.psm.servo_cp(command.servo_cp)

@@ -73,6 +73,7 @@ class MtmPlant:
             raise NeedleGuideError(f"model_error must be in (-0.9, 10), got {model_error!r}")
         self.model = build_mtm_model(desc, inertia_scale=1.0 + model_error)
         self.model.damping = np.asarray(self.model.damping, dtype=float) * (1.0 + model_error)
+        self._damping = np.array(self.model.damping, dtype=float)  # the property converts on every read
         self.data = self.model.createData()
         # Without gravity error the true arm's gravity load is the nominal model's (gravity identified
         # separately, as the dVRK's gravity-compensation calibration does): only inertia and friction differ.
@@ -95,6 +96,7 @@ class MtmPlant:
         self._last_command_s = 0.0  # the arm starts as if just commanded
         self._q_hold: Array | None = None
         self.at_limit = np.zeros(7, dtype=bool)
+        self._near_stop = False  # some joint was on a stop after the last step (at_limit.any())
         self.limit_events: list[JointLimitEvent] = []
 
     @property
@@ -104,7 +106,7 @@ class MtmPlant:
     def command_efforts(self, tau_mtm_Nm: ArrayLike) -> None:
         """``servo_jf``: joint efforts [N·m] held until the next command; releases a hold."""
         tau = np.asarray(tau_mtm_Nm, dtype=float)
-        if tau.shape != (7,) or not np.all(np.isfinite(tau)):
+        if tau.shape != (7,) or not np.isfinite(tau).all():
             raise NeedleGuideError("tau_mtm_Nm must be 7 finite joint efforts [N·m]")
         self._tau_cmd = tau.copy()
         self._last_command_s = self.t_s
@@ -136,10 +138,10 @@ class MtmPlant:
         M = pin.crba(self.model, self.data, q)
         M = np.triu(M) + np.triu(M, 1).T
         qdd_ref = w * w * (q_hold - q) - 2.0 * w * qd
-        return M @ qdd_ref + pin.nonLinearEffects(self.model, self.data, q, qd) + self.model.damping * qd
+        return M @ qdd_ref + pin.nonLinearEffects(self.model, self.data, q, qd) + self._damping * qd
 
     def _qdd(self, q: Array, qd: Array, tau: Array) -> Array:
-        tau_net = tau - self.model.damping * qd
+        tau_net = tau - self._damping * qd
         if self._nominal is not None:
             g_true = pin.computeGeneralizedGravity(self.model, self.data, q)
             tau_net = tau_net + g_true - pin.computeGeneralizedGravity(self._nominal, self._nominal_data, q)
@@ -152,11 +154,17 @@ class MtmPlant:
         q, qd, dt = self.q_mtm, self.qd_mtm, self.dt_s
         tau = self._tau_cmd if self._q_hold is None else self._hold_efforts(q, qd, self._q_hold)
         if wrench_hand_world is not None:
-            tau = tau + self.tip_jacobian().T @ np.asarray(wrench_hand_world, dtype=float)
+            w_h = np.asarray(wrench_hand_world, dtype=float)
+            if w_h.any():  # J^T 0 adds exact zeros: no Jacobian for a hand that is not there
+                tau = tau + self.tip_jacobian().T @ w_h
+        # Stage i's velocity is k_iq itself, so each is computed once (the same numbers as written out).
         k1q, k1v = qd, self._qdd(q, qd, tau)
-        k2q, k2v = qd + 0.5 * dt * k1v, self._qdd(q + 0.5 * dt * k1q, qd + 0.5 * dt * k1v, tau)
-        k3q, k3v = qd + 0.5 * dt * k2v, self._qdd(q + 0.5 * dt * k2q, qd + 0.5 * dt * k2v, tau)
-        k4q, k4v = qd + dt * k3v, self._qdd(q + dt * k3q, qd + dt * k3v, tau)
+        k2q = qd + 0.5 * dt * k1v
+        k2v = self._qdd(q + 0.5 * dt * k1q, k2q, tau)
+        k3q = qd + 0.5 * dt * k2v
+        k3v = self._qdd(q + 0.5 * dt * k2q, k3q, tau)
+        k4q = qd + dt * k3v
+        k4v = self._qdd(q + dt * k3q, k4q, tau)
         q_new = q + dt / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
         qd_new = qd + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         self.t_s += dt
@@ -171,6 +179,8 @@ class MtmPlant:
         with S qd+ = 0 (S selects the stopped joints): the other joints keep their momentum and kinetic
         energy can only fall (zeroing one joint's velocity alone can add energy through the couplings).
         """
+        if not self._near_stop and (q > self.lower).all() and (q < self.upper).all():
+            return ()  # strictly inside every stop, as before: the rest of this finds nothing to do
         events = []
         below, above = q < self.lower, q > self.upper
         for i in np.flatnonzero(below | above):
@@ -194,5 +204,6 @@ class MtmPlant:
         on_lower = (q <= self.lower) & (qd <= 0.0)
         on_upper = (q >= self.upper) & (qd >= 0.0)
         self.at_limit = on_lower | on_upper
+        self._near_stop = bool(self.at_limit.any())
         self.limit_events.extend(events)
         return tuple(events)

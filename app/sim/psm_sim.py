@@ -1,5 +1,6 @@
-"""The simulated PSM: tracks ``servo_cp`` targets with CLIK at 1 kHz, clips at its joint limits, and
-closes its jaw on the needle.
+"""The simulated PSM: tracks ``servo_cp`` targets with CLIK, clips at its joint limits, and closes its jaw
+on the needle. One :meth:`PsmSim.step` is one period of ``options.dt_s`` (1 ms by default;
+:meth:`app.sim.clik.ClikOptions.every` gives the options of a loop run every n periods).
 
 Arm. Each period, with e = [p_d - p ; log(R_d R^T)] and a target held between commands (no
 feed-forward twist: servo_cp carries poses only),
@@ -151,7 +152,7 @@ class PsmSim:
         self._jaw_target = float(np.clip(jaw_rad, self.jaw_lower_rad, self.jaw_upper_rad))
 
     def step(self) -> PsmState:
-        """One 1 kHz period: CLIK towards the held target with clipping, then the jaw."""
+        """One period of ``options.dt_s``: CLIK towards the held target with clipping, then the jaw."""
         opt = self.options
         pin.framesForwardKinematics(self.model, self.data, self.q_psm)
         oMf = self.data.oMf[self.frame_id]
@@ -160,7 +161,7 @@ class PsmSim:
         )
         J = pin.computeFrameJacobian(self.model, self.data, self.q_psm, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
         q_next = self.q_psm + clik_joint_velocity(J, opt.gain_per_s * e, opt) * opt.dt_s
-        clipped = np.clip(q_next, self.limits.lower, self.limits.upper)
+        clipped = np.minimum(np.maximum(q_next, self.limits.lower), self.limits.upper)  # np.clip, without its overhead
         self.saturated = clipped != q_next
         self.saturation_steps += self.saturated
         self.qd_psm = (clipped - self.q_psm) / opt.dt_s
@@ -168,6 +169,11 @@ class PsmSim:
         self.t_s += opt.dt_s
         T_tip = self.tip_pose()
         self._step_jaw(T_tip)
+        return self.state(T_tip)
+
+    def state(self, T_base_tip: Array | None = None) -> PsmState:
+        """The measured state now (``T_base_tip``: the tip pose at ``q_psm`` if already computed)."""
+        T_tip = self.tip_pose() if T_base_tip is None else T_base_tip
         e_p = float(np.linalg.norm(self._T_target[:3, 3] - T_tip[:3, 3]))
         e_r = float(np.linalg.norm(orientation_error(self._T_target[:3, :3], T_tip[:3, :3])))
         return PsmState(
@@ -177,7 +183,7 @@ class PsmSim:
 
     def _step_jaw(self, T_base_tip: Array) -> None:
         step = self.jaw_speed_rad_s * self.dt_s
-        jaw = self.jaw_rad + float(np.clip(self._jaw_target - self.jaw_rad, -step, step))
+        jaw = self.jaw_rad + min(max(self._jaw_target - self.jaw_rad, -step), step)
         if self.needle is not None and jaw < self.jaw_rad:  # closing
             contact = self.needle.contact_angle_rad
             if self.holding_needle or (jaw <= contact < self.jaw_rad + 1e-12 and self.needle.between_jaws(T_base_tip)):
@@ -185,7 +191,7 @@ class PsmSim:
                 jaw = max(jaw, contact)
         if jaw > self.needle_release_angle():
             self.holding_needle = False
-        self.jaw_rad = float(np.clip(jaw, self.jaw_lower_rad, self.jaw_upper_rad))
+        self.jaw_rad = float(min(max(jaw, self.jaw_lower_rad), self.jaw_upper_rad))
 
     def needle_release_angle(self) -> float:
         """Opening beyond which a held needle is let go (the contact angle; +inf without a needle)."""

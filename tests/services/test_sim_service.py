@@ -44,9 +44,11 @@ from app.bus.session import (
     wait_for_queryable,
     watch_alive,
 )
-from app.kinematics.se3 import quaternion_xyzw_from_matrix
+from app.grasp import GraspProblem
+from app.kinematics.se3 import quaternion_xyzw_from_matrix, transform_inverse
 from app.models import build_mtm_model, load_mtm
 from app.services.sim import HAND, _pose_values
+from app.sim.episode import psm_grasp_pose
 
 ROBOT, APP = RobotKeys(), AppKeys()
 STARTUP_TIMEOUT_S = 60.0  # a cold start imports pinocchio and numba on a loaded 2-core machine
@@ -350,6 +352,51 @@ def test_hand_command_moves_the_mtm_and_the_psm_follows(sim: SimBus) -> None:
         assert _wait(lambda: bool(np.linalg.norm(_tip(sim, "psm_cp") - psm0) > 0.004)), "the PSM did not follow"
         assert np.linalg.norm(sim.newest("mtm_cf").force) > 0.0  # the hand's wrench is measured
         hand.put(SimHand(stamp=time.time()))  # let go
+
+
+def test_a_grasp_after_a_needle_nudge_closes_on_the_needle_where_it_is(sim: SimBus) -> None:
+    from app.bus.schemas import NeedleNudge, Reset
+    from app.services.sim import NUDGE, RESET
+    from app.sim.psm_sim import JAW_CONTACT_DISTANCE_M, NEEDLE_WIRE_DIAMETER_M, jaw_contact_angle
+
+    contact_rad = jaw_contact_angle(NEEDLE_WIRE_DIAMETER_M, JAW_CONTACT_DISTANCE_M)
+    shift_m = np.array([0.003, -0.002, 0.0])  # 3.6 mm: the start pose is beyond the 2 mm capture tolerance
+    with (
+        declare_publisher(sim.session, APP.command("reset"), RESET, qos=EVENT) as reset,
+        declare_publisher(sim.session, APP.command("needle_nudge"), NUDGE, qos=EVENT) as nudge,
+        declare_publisher(sim.session, APP.sim_hand, HAND, qos=EVENT) as hand,
+    ):
+        for publisher in (reset, nudge, hand):
+            assert publisher.wait_for_subscribers(EVENT_TIMEOUT_S)
+        reset.put(Reset(stamp=time.time()))
+        assert _wait(lambda: sim.newest("jaw").position[0] > 0.3), "no reset: the jaw did not open"
+        start_m = _tip(sim, "needle")
+        nudge.put(NeedleNudge(stamp=time.time(), translation_m=tuple(shift_m), rotation_rad=(0.0, 0.0, 0.0)))
+        assert _wait(lambda: bool(np.allclose(_tip(sim, "needle") - start_m, shift_m, atol=1e-9))), "no nudge"
+        hand.put(SimHand(stamp=time.time(), z=(0.5, 0.0), reach_duration_s=1.0))  # it pinches once there
+        closed: list[tuple[float, float]] = []
+
+        def jaw_settled_closed() -> bool:
+            jaw = float(sim.newest("jaw").position[0])
+            if jaw > 0.3 or (closed and abs(jaw - closed[0][1]) > 1e-9):
+                closed.clear()
+            if jaw <= 0.3:
+                closed.append((time.monotonic(), jaw))
+            return len(closed) > 1 and closed[-1][0] - closed[0][0] > 0.2
+
+        assert _wait(jaw_settled_closed, timeout_s=30.0), "the jaw never settled closed"
+        p_tool_m = _tip(sim, "psm_cp")
+        hand.put(SimHand(stamp=time.time()))
+    assert closed[-1][1] == pytest.approx(contact_rad, abs=1e-6), "the jaw closed past the needle: it missed it"
+    problem = GraspProblem.from_name("paper-exp1")
+    T_base_needle = problem.stitch.T_base_needle_at(0.0)
+    T_world_moved = problem.stitch.T_world_needle(0.0)
+    T_world_moved[:3, 3] += shift_m
+    T_base_moved = transform_inverse(problem.stitch.T_world_base) @ T_world_moved
+    grasp_moved, _ = psm_grasp_pose(problem, np.array([0.5, 0.0]), T_base_moved)
+    grasp_start, _ = psm_grasp_pose(problem, np.array([0.5, 0.0]), T_base_needle)
+    assert np.linalg.norm(p_tool_m - grasp_moved[:3, 3]) < 1e-3  # the hand aimed at the needle where it is now
+    assert np.linalg.norm(p_tool_m - grasp_start[:3, 3]) > 3e-3
 
 
 # ------------------------------------------------------------------------------------- config

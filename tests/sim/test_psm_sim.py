@@ -10,7 +10,7 @@ import pytest
 from app.errors import NeedleGuideError
 from app.grasp import GraspProblem
 from app.kinematics.se3 import orientation_error
-from app.sim.clik import min_jerk
+from app.sim.clik import ClikOptions, min_jerk
 from app.sim.episode import psm_grasp_pose
 from app.sim.psm_sim import NeedleInReach, PsmSim, jaw_contact_angle
 
@@ -100,3 +100,29 @@ def test_bad_input_raises_typed_errors(port: GraspProblem) -> None:
         sim.servo_cp(np.full((4, 4), np.nan))
     with pytest.raises(NeedleGuideError, match="finite"):
         sim.servo_jaw(math.nan)
+
+
+@pytest.mark.parametrize("periods", [4, 10])
+def test_a_sub_rated_psm_closes_on_a_held_target_as_n_1khz_steps(port: GraspProblem, periods: int) -> None:
+    """ClikOptions.every(n): one step of n ms shrinks the error as n 1 ms steps do, exactly for a constant J; the
+    Jacobian changes along a ~14 mm move, hence 1 % of the start error. Keeping K = 200/s instead would shrink it
+    by (1 - K n dt) = 0.2 at n = 4 against 0.8^4 = 0.41 (and diverge at n = 10)."""
+    q0 = _start(port)
+    T_goal = port.kin.fk(q0 + np.array([0.06, -0.05, 0.004, 0.08, -0.06, 0.05]))
+    fine = PsmSim(port.psm, port.limits, q0_psm=q0)
+    coarse = PsmSim(port.psm, port.limits, q0_psm=q0, options=ClikOptions().every(periods))
+    assert coarse.dt_s == pytest.approx(periods * fine.dt_s)
+    for sim in (fine, coarse):
+        sim.servo_cp(T_goal)
+    e0 = fine.state().tracking_error_m
+    assert e0 > 5e-3
+    for _ in range(200 // periods):
+        for _ in range(periods):
+            a = fine.step()
+        b = coarse.step()
+        assert b.t_s == pytest.approx(a.t_s)
+        assert abs(a.tracking_error_m - b.tracking_error_m) < 0.01 * e0
+    assert b.tracking_error_m < 1e-9 and b.tracking_error_rad < 1e-9  # both converge on the target
+    assert ClikOptions().every(1) == ClikOptions()
+    with pytest.raises(NeedleGuideError):
+        ClikOptions().every(0)
