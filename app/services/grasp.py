@@ -15,9 +15,9 @@ On ``needleguide/command/run_stitch`` (the operator's "Run stitch") it plays the
 ``needleguide/stitch/outcome`` with ``kind`` "preview" and the command's ``request_id``, so the records
 never take it for an attempt's. A request it will not run (z outside the grasp box, no z* yet, the
 preview queue full) is counted on the command's key, logged, and answered on ``needleguide/stitch/refused``.
-``execute_grasp`` takes 0.3-3 s on the shared 2-core machine (1 kHz CLIK over the stitch's duration),
-so the zenoh callback only queues the request: a worker thread of its own runs it, and an accept
-never waits behind a preview.
+``execute_grasp`` (1 kHz CLIK over the stitch's duration: 2000 steps for sh26-port) takes about 0.1 s on
+a quiet core and was seen at 0.2-3 s on the shared, loaded 2-core machine, so the zenoh callback only
+queues the request: a worker thread of its own runs it, and an accept never waits behind a preview.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ from app.sim.stitch_execution import GraspExecution, execute_grasp, stitch_figur
 __all__ = ["GraspReferee", "PreviewRefused", "main", "stitch_outcome"]
 
 MAX_STATE_AGE_S = 0.5  # PSM and needle poses older than this are not judged
-PREVIEW_QUEUE = 2  # run_stitch requests waiting behind the one running; more are refused (each takes ~1 s)
+PREVIEW_QUEUE = 2  # run_stitch requests waiting behind the one running; more are refused (each 0.1-3 s)
 
 
 class PreviewRefused(NeedleGuideError):

@@ -23,7 +23,7 @@ from app.bus.schemas import RunStitch, StitchOutcome, StitchRefused
 
 __all__ = ["RUN_STITCH_TIMEOUT_S", "RunStitchIn", "RunStitchResult", "router"]
 
-RUN_STITCH_TIMEOUT_S = 10.0  # [s] a preview takes 0.3-3 s of CLIK on the shared 2-core machine
+RUN_STITCH_TIMEOUT_S = 10.0  # [s] a preview is 0.1 s of CLIK, seen at up to 3 s on the loaded 2-core machine
 
 router = APIRouter(prefix="/stitch", tags=["stitch"])
 
