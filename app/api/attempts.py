@@ -16,7 +16,7 @@ from app.bus.schemas import GraspTaken, Optimum, StitchOutcome
 
 __all__ = ["UNASSIGNED", "AttemptTracker"]
 
-UNASSIGNED = "unassigned"  # trainee of an attempt the front door only heard about on the bus
+UNASSIGNED = "unassigned"  # trainee of an attempt heard about on the bus from nobody the front door named
 _log = logging.getLogger("app.api")
 
 
@@ -56,7 +56,9 @@ class AttemptTracker:
             with self._lock:
                 attempt = self.db.current()
                 if attempt is None or attempt.status != "open":
-                    attempt = self.db.start(trainee=UNASSIGNED, scenario=self._scenario(), gains=self.gains)
+                    # Accepted from the 3D view without an attempt started: the trainee is who clicked.
+                    trainee = taken.user or UNASSIGNED
+                    attempt = self.db.start(trainee=trainee, scenario=self._scenario(), gains=self.gains)
                 if not taken.accepted:
                     self.db.add_refusal(attempt.id, taken.message)
                     return

@@ -11,7 +11,8 @@ only through this proxy (routes in :mod:`app.api.routers.view`, under :data:`VIE
   the ``ws``/``wss`` scheme, the query and a trailing slash removed: the page ``/view/`` connects to ``/view``. It
   offers the subprotocol ``viser-v<version>``; viser selects it and refuses any other version (close 1002). The
   proxy opens ``ws://127.0.0.1:PORT/PATH`` offering the browser's subprotocols, accepts the browser with the one
-  viser selected, and sets ``X-NeedleGuide-Role: <role of the token>`` on that upstream upgrade request. Nothing
+  viser selected, and sets ``X-NeedleGuide-Role: <role of the token>`` and ``X-NeedleGuide-User: <its user>`` on
+  that upstream upgrade request (the user names the training records' trainee of an accept sent from the page). Nothing
   else of the browser's request goes upstream (no cookie, no token, no query), so neither a forged role header
   nor a ``role`` query parameter reaches :func:`app.dashboard.roles.role_of`.
 * Frames, binary and text, are relayed unchanged both ways; when either side closes, the other is closed with
@@ -41,7 +42,7 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidSta
 from websockets.typing import Subprotocol
 
 from app.api.errors import BadGateway, NotFound, UpstreamTimeout
-from app.dashboard.roles import ROLE_HEADER
+from app.dashboard.roles import ROLE_HEADER, USER_HEADER
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -162,15 +163,17 @@ class ViewProxy:
         )
 
     # ------------------------------------------------------------------ websocket
-    async def open_upstream(self, path: str, *, role: str, subprotocols: list[str]) -> ClientConnection:
-        """The dashboard's websocket for a browser of ``role``; :class:`BadGateway` (down) or
+    async def open_upstream(
+        self, path: str, *, role: str, subprotocols: list[str], user: str | None = None
+    ) -> ClientConnection:
+        """The dashboard's websocket for a browser of ``role`` (and ``user``); :class:`BadGateway` (down) or
         :class:`UpstreamTimeout` (no answer to the handshake) if it cannot be opened."""
         url = f"ws://{self.address}{_upstream_path(path)}"
         try:
             return await connect(
                 url,
                 subprotocols=[Subprotocol(p) for p in subprotocols] or None,  # [] would send an empty header
-                additional_headers={ROLE_HEADER: role},
+                additional_headers={ROLE_HEADER: role, **({USER_HEADER: user} if user else {})},
                 compression=None,  # as viser's own server: deflating every scene update costs more than it saves
                 max_size=None,  # viser's messages reach 50 MB (its own limit); the dashboard is trusted
                 open_timeout=self.timeout_s,

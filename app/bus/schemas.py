@@ -73,6 +73,7 @@ _MAX_TEXT = 512  # characters in a reason, name or fault description
 Stamp = Annotated[float, Field(ge=0.0, description="UNIX time [s]")]
 Text = Annotated[str, Field(max_length=_MAX_TEXT)]
 Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$")]
+User = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")]  # a user name, as app.api.settings.TokenGrant
 GraspZ = tuple[float, float]  # [n [-], alpha [rad]]
 Vector3 = tuple[float, float, float]
 Vector6 = tuple[float, float, float, float, float, float]
@@ -220,6 +221,7 @@ class GraspTaken(Payload):
     position_residual_mm: Annotated[float, Field(ge=0.0)] | None = None  # tool to the nearest grasp
     angle_residual_deg: Annotated[float, Field(ge=0.0)] | None = None
     message: Text | None = None
+    user: User | None = None  # who asked for it (AcceptGrasp.user)
 
 
 JointIndex = Annotated[int, Field(ge=1, le=6)]  # PSM joint number, 1-based as in the DH tables
@@ -311,9 +313,11 @@ class StitchRefused(Payload):
 
 
 class AcceptGrasp(Payload):
-    """``needleguide/command/accept_grasp``: close the jaws and take the current grasp."""
+    """``needleguide/command/accept_grasp``: close the jaws and take the current grasp. ``user``: who asked
+    (the front door's user of the token; null when unknown), carried into the grasp taken for the records."""
 
     stamp: Stamp
+    user: User | None = None
 
 
 class RunStitch(Payload):

@@ -106,9 +106,11 @@ class CommandHandlers:
 
         return self._run(role, "guidance_enable", body)
 
-    def accept_grasp(self, role: Role) -> Outcome:
+    def accept_grasp(self, role: Role, user: str | None = None) -> Outcome:
+        """Ask the grasp service to take the grasp; ``user`` (who clicked) names the attempt's trainee."""
+
         def body() -> Outcome:
-            self.publish("accept_grasp", AcceptGrasp(stamp=time.time()))
+            self.publish("accept_grasp", AcceptGrasp(stamp=time.time(), user=user))
             return Outcome(True, "accept requested: the grasp service judges the tool against the needle")
 
         return self._run(role, "accept_grasp", body)

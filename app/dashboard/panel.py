@@ -46,9 +46,11 @@ class ClientPanel:
         scenario: str,
         role_for_client: Callable[[int | None], Role],
         let_go: Callable[[Role, int | None], Outcome] | None = None,
+        user: str | None = None,
     ) -> None:
         self.client = client
         self.role = role
+        self.user = user  # the front door's user of this connection (app.dashboard.roles.user_of), or None
         self.handlers = handlers
         self._role_for = role_for_client
         self._let_go = let_go
@@ -121,6 +123,10 @@ class ClientPanel:
         client_id = getattr(event, "client_id", None)
         return self.role if client_id == self.client.client_id else self._role_for(client_id)
 
+    def _sender_user(self, event: Any) -> str | None:
+        # This connection's user from the front door; a message from another connection names nobody.
+        return self.user if getattr(event, "client_id", None) == self.client.client_id else None
+
     def _revert(self, name: str) -> None:
         with self._lock:
             value = self.committed[name]
@@ -143,7 +149,7 @@ class ClientPanel:
             return
         outcome = {
             "guidance": lambda: self.handlers.guidance_enable(role, handle.value),
-            "accept": lambda: self.handlers.accept_grasp(role),
+            "accept": lambda: self.handlers.accept_grasp(role, self._sender_user(event)),
             "reset": lambda: self.handlers.reset(role),
             "apply_gains": lambda: self._apply_gains(role),
             "scenario": lambda: self.handlers.set_scenario(role, handle.value),

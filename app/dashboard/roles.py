@@ -19,6 +19,7 @@ grasp with the optimum for the needle where it was, so it cannot flatter an atte
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from enum import StrEnum
 from typing import Any, Literal
@@ -30,15 +31,20 @@ __all__ = [
     "PERMISSIONS",
     "ROLE_HEADER",
     "ROLE_QUERY",
+    "USER_HEADER",
     "Action",
     "Role",
     "check_permission",
     "role_from_request",
     "role_of",
+    "user_from_headers",
+    "user_of",
 ]
 
 ROLE_HEADER = "X-NeedleGuide-Role"
 ROLE_QUERY = "role"
+USER_HEADER = "X-NeedleGuide-User"  # the front door's user of the token (names the trainee in the records)
+_USER = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 
 Action = Literal[
     "accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch", "set_gains", "set_scenario"
@@ -79,22 +85,39 @@ def role_from_request(headers: Mapping[str, str] | Any, path: str) -> Role:
     return _parse(values[-1] if values else None) or Role.OBSERVER
 
 
-def role_of(client: Any) -> Role:
-    """The role of a viser ``ClientHandle``: see the module docstring for the contract.
+def _upgrade_request(client: Any) -> Any:
+    """The websocket upgrade request of a viser ``ClientHandle``, or None.
 
-    viser 1.1.1 exposes no request on a ``ClientHandle``; the upgrade request is read from the server's
-    live websocket connection for ``client.client_id`` (``websockets``' ``ServerConnection.request``).
-    Anything missing means observer.
-    """
+    viser 1.1.1 exposes no request on a ``ClientHandle``; it is read from the server's live websocket
+    connection for ``client.client_id`` (``websockets``' ``ServerConnection.request``)."""
     try:
         server = client._viser_server
         connection = server._websock_server._live_connections.get(client.client_id)
-        request = connection.request
+        return connection.request
     except AttributeError:
-        return Role.OBSERVER
+        return None
+
+
+def role_of(client: Any) -> Role:
+    """The role of a viser ``ClientHandle``: see the module docstring for the contract. Anything missing
+    means observer."""
+    request = _upgrade_request(client)
     if request is None:
         return Role.OBSERVER
     return role_from_request(request.headers, request.path)
+
+
+def user_of(client: Any) -> str | None:
+    """The user the front door named on the connection's upgrade request (:data:`USER_HEADER`), or None
+    when there is none or it is not a valid user name. Only for the records: permissions go by role."""
+    request = _upgrade_request(client)
+    return None if request is None else user_from_headers(request.headers)
+
+
+def user_from_headers(headers: Mapping[str, str] | Any) -> str | None:
+    """:data:`USER_HEADER` of an upgrade request if it is a valid user name, else None."""
+    value = headers.get(USER_HEADER) if headers is not None else None
+    return value if isinstance(value, str) and _USER.fullmatch(value) else None
 
 
 def check_permission(role: Role, action: Action) -> None:

@@ -60,7 +60,7 @@ from app.dashboard.lockdown import refuse_share_links
 from app.dashboard.painter import ScenePainter
 from app.dashboard.panel import ClientPanel
 from app.dashboard.plots import LivePlots
-from app.dashboard.roles import Role, role_of
+from app.dashboard.roles import Role, role_of, user_of
 from app.dashboard.site import initial_camera
 from app.dashboard.stitch_preview import StitchPlayback
 from app.grasp.problem import GraspProblem
@@ -248,6 +248,7 @@ class Dashboard:
             scenario=self.problem.scenario.name,
             role_for_client=self._role_for,
             let_go=self.drive.let_go,
+            user=user_of(client),
         )
         self.drive.add_client(client, role)
         with self._panels_lock:

@@ -120,11 +120,11 @@ class GraspReferee:
     def run(self) -> None:
         while not self.ctx.stop.is_set():
             try:
-                self._requests.get(timeout=0.1)
+                request = self._requests.get(timeout=0.1)
             except queue.Empty:
                 continue
             try:
-                self.judge()
+                self.judge(user=request.user)
             except NeedleGuideError as exc:
                 self.ctx.log.warning("accept_grasp refused: %s", exc)
 
@@ -203,7 +203,8 @@ class GraspReferee:
             raise NeedleGuideError(f"no fresh {what} (newer than {MAX_STATE_AGE_S} s) to judge the grasp against")
         return received.message
 
-    def judge(self) -> GraspAttempt:
+    def judge(self, *, user: str | None = None) -> GraspAttempt:
+        """Judge the tool against the needle now and publish the grasp taken (``user``: who asked)."""
         tip: PoseMsg = self._fresh(self._psm_cp, "PSM1/measured_cp")  # type: ignore[assignment]
         joints: JointStateMsg = self._fresh(self._psm_js, "PSM1/measured_js")  # type: ignore[assignment]
         needle: PoseMsg = self._fresh(self._needle, "needle/measured_cp")  # type: ignore[assignment]
@@ -211,7 +212,7 @@ class GraspReferee:
         attempt = attempt_grasp(
             self.problem, T_base_needle, tip.to_transform(), np.asarray(joints.position, dtype=float)
         )
-        self._publish(attempt)
+        self._publish(attempt, user)
         return attempt
 
     def z_star(self) -> Array | None:
@@ -221,7 +222,7 @@ class GraspReferee:
             return None
         return np.asarray(received.message.z_star, dtype=float)
 
-    def _publish(self, attempt: GraspAttempt) -> None:
+    def _publish(self, attempt: GraspAttempt, user: str | None = None) -> None:
         acc = attempt.acceptance
         z = acc.z_taken
         batch = self.problem.cost.evaluate(self.problem.manifold.clip(z))
@@ -248,6 +249,7 @@ class GraspReferee:
                 position_residual_mm=acc.position_residual_mm,
                 angle_residual_deg=acc.angle_residual_deg,
                 message=acc.message,
+                user=user,
             )
         )
         self.ctx.log.info("%s", acc.message)

@@ -29,6 +29,7 @@ __all__ = ["Expectation", "HeadlessSystem"]
 
 T = TypeVar("T")
 C = TypeVar("C")
+SETTLED_M, SETTLED_RAD = 3e-3, 0.05  # settle_hand: close enough to the target
 START_TIMEOUT_S = 60.0  # first start compiles the optimiser's kernel if its cache is cold
 
 
@@ -163,6 +164,44 @@ class HeadlessSystem:
                 enabled,
                 timeout_s=timeout_s,
             )
+
+    def settle_hand(self, timeout_s: float = 20.0) -> GuidanceState:
+        """Wait until the MTM is within 3 mm and 0.05 rad of the guidance's target or has stopped moving,
+        re-enabling the guidance after a fault (a loaded machine trips the watchdog); the state that
+        settled. :class:`BusTimeout` if it does not settle in ``timeout_s``."""
+        import queue
+
+        from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec
+        from app.bus.session import declare_subscriber
+
+        app, states = self.keys.app, queue.Queue[GuidanceState]()
+        enable = JsonCodec(GuidanceEnable)
+        with declare_subscriber(
+            self.session,
+            app.guidance_state,
+            JsonCodec(GuidanceState),
+            lambda r: states.put(r.message),
+            counters=self.counters,
+        ):
+            distances: list[float] = []
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                try:
+                    state = states.get(timeout=5.0)
+                except queue.Empty:
+                    continue
+                if not state.enabled or state.distance_m is None:
+                    again = GuidanceEnable(stamp=time.time(), enabled=True)
+                    self.publish(app.command("guidance_enable"), enable, again)
+                    while not states.empty():
+                        states.get_nowait()
+                    continue
+                distances.append(state.distance_m)
+                close = state.distance_m < SETTLED_M and (state.orientation_error_rad or 0.0) < SETTLED_RAD
+                stopped = len(distances) > 1000 and max(distances[-500:]) - min(distances[-500:]) < 1e-4
+                if close or stopped:
+                    return state
+        raise BusTimeout(app.guidance_state, timeout_s, "settled hand (within 3 mm and 0.05 rad, or still)")
 
     def wait_for(
         self,

@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import queue
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec, Optimum, SimHand
+from app.bus.schemas import JsonCodec, Optimum, SimHand
 from app.bus.session import get_config
 from app.services.harness import HeadlessSystem
 from app.services.settings import Settings
@@ -42,37 +41,6 @@ def live(system: HeadlessSystem, tmp_path_factory: pytest.TempPathFactory) -> It
 
 
 MAX_ACCEPTS = 3
-
-
-def _settle(system: HeadlessSystem, timeout_s: float) -> None:
-    """Wait until the MTM is within 3 mm and 0.05 rad of its target or has stopped moving (as examples/01),
-    re-enabling the guidance after a watchdog fault (the loaded CI machine trips its 20-period limit)."""
-    from app.bus.session import declare_subscriber
-
-    keys, states = system.keys.app, queue.Queue[GuidanceState]()
-    enable = JsonCodec(GuidanceEnable)
-    with declare_subscriber(
-        system.session,
-        keys.guidance_state,
-        JsonCodec(GuidanceState),
-        lambda r: states.put(r.message),
-        counters=system.counters,
-    ):
-        distances: list[float] = []
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            state = states.get(timeout=5.0)
-            if not state.enabled or state.distance_m is None:
-                system.publish(keys.command("guidance_enable"), enable, GuidanceEnable(stamp=time.time(), enabled=True))
-                while not states.empty():
-                    states.get_nowait()
-                continue
-            distances.append(state.distance_m)
-            close = state.distance_m < 3e-3 and (state.orientation_error_rad or 0.0) < 0.05
-            stopped = len(distances) > 1000 and max(distances[-500:]) - min(distances[-500:]) < 1e-4
-            if close or stopped:
-                return
-    raise AssertionError(f"the hand did not settle within {timeout_s} s")
 
 
 def _wait_state(door: FrontDoor, ready: str, timeout_s: float = 90.0) -> dict:  # cold kernel cache in CI
@@ -116,7 +84,7 @@ def test_a_grasp_accepted_through_the_api_is_recorded(system: HeadlessSystem, li
         keys = system.keys.app
         system.publish(keys.sim_hand, JsonCodec(SimHand), SimHand(stamp=time.time(), z=optimum.z_star))
         for _ in range(MAX_ACCEPTS):
-            _settle(system, timeout_s=20.0)
+            system.settle_hand(timeout_s=20.0)
             result = trainee.post("/api/v1/grasp/accept", params={"wait_stitch": "true"})
             assert result.status_code == 200, result.text
             body = result.json()

@@ -26,7 +26,7 @@ from app.api.auth import COOKIE_NAME
 from app.api.proxy import VIEW_CSP, sendable_close_code
 from app.api.settings import Role as ApiRole
 from app.bus.session import free_tcp_port
-from app.dashboard.roles import ROLE_HEADER, Role, role_of
+from app.dashboard.roles import ROLE_HEADER, USER_HEADER, Role, role_of
 from app.services.settings import Settings
 from tests.api.conftest import FrontDoor, api_settings
 from tests.api.conftest import serve as serve_front_door
@@ -252,7 +252,11 @@ def test_refused_before_the_upgrade_and_never_upstream(echo_door: FrontDoor, ech
 
 
 def test_frames_both_ways_and_only_the_role_goes_upstream(echo_door: FrontDoor, echo: Echo) -> None:
-    spoof = {ROLE_HEADER: "supervisor", "Authorization": f"Bearer {echo_door.tokens['trainee']}"}
+    spoof = {
+        ROLE_HEADER: "supervisor",
+        USER_HEADER: "mallory",
+        "Authorization": f"Bearer {echo_door.tokens['trainee']}",
+    }
     with _echo_client(echo_door, path="/view/sub/path?role=supervisor&token=abc", headers=spoof) as ws:
         big = bytes(range(256)) * 8192  # 2 MiB binary frame
         ws.send(big)
@@ -265,6 +269,9 @@ def test_frames_both_ways_and_only_the_role_goes_upstream(echo_door: FrontDoor, 
     assert path == "/sub/path"  # no query reaches the dashboard: neither role= nor token=
     assert lowered[ROLE_HEADER.lower()] == "trainee"  # from the token (the cookie), not the browser's header
     assert sum(1 for k in headers if k.lower() == ROLE_HEADER.lower()) == 1
+    assert [v for k, v in headers.items() if k.lower() == USER_HEADER.lower()] == [
+        echo_door.api.tokens[echo_door.tokens["trainee"]].user
+    ]  # the token's user, once; the browser's claim ("mallory") never goes upstream
     assert "cookie" not in lowered and "authorization" not in lowered and "origin" not in lowered
     assert subprotocols == [SUBPROTOCOL]
 

@@ -21,7 +21,9 @@ BRANCH = Branch(jaw_flipped=False, roll_turns=0)
 OPTIMUM = Optimum(stamp=1.0, feasible=True, z_star=(0.6, 0.2), H=4.0, branch=BRANCH)
 
 
-def _taken(*, accepted: bool, stamp: float, H: float | None = 5.0, message: str | None = None) -> GraspTaken:
+def _taken(
+    *, accepted: bool, stamp: float, H: float | None = 5.0, message: str | None = None, user: str | None = None
+) -> GraspTaken:
     return GraspTaken(
         stamp=stamp,
         z=(0.62, 0.25),
@@ -32,6 +34,7 @@ def _taken(*, accepted: bool, stamp: float, H: float | None = 5.0, message: str 
         position_residual_mm=0.4,
         angle_residual_deg=1.5,
         message=message,
+        user=user,
     )
 
 
@@ -71,9 +74,14 @@ def test_an_attempt_is_written_at_each_event(db: RecordsDB) -> None:
     tracker.on_taken(_taken(accepted=True, stamp=time.time()))
     latest = db.attempts(limit=1)[0]
     assert latest.trainee == UNASSIGNED and latest.status == "grasped"
+    # One accepted from the 3D view carries who clicked: the new attempt is theirs.
+    tracker.on_outcome(OUTCOME.model_copy(update={"stamp": time.time()}))
+    tracker.on_taken(_taken(accepted=True, stamp=time.time(), user="bob"))
+    named = db.attempts(limit=1)[0]
+    assert named.id != latest.id and named.trainee == "bob" and named.status == "grasped"
 
     rows = list(csv.DictReader(io.StringIO(db.csv())))
-    assert [r["id"] for r in rows] == [str(started.id), str(latest.id)]
+    assert [r["id"] for r in rows] == [str(started.id), str(latest.id), str(named.id)]
     assert tuple(rows[0]) == ATTEMPT_FIELDS
     assert rows[0]["cost_ratio"] == "1.25" and rows[0]["trainee"] == "alice"
     assert rows[0]["last_refusal"].startswith("'=")  # a spreadsheet does not run it as a formula

@@ -8,6 +8,7 @@ test to see what the clicks did; the training records are read from the real SQL
 from __future__ import annotations
 
 import json
+import sqlite3
 import time
 import urllib.error
 import urllib.request
@@ -19,14 +20,16 @@ from typing import Any
 import pytest
 
 from app.api.settings import generate_tokens
-from app.bus.session import free_tcp_port
+from app.bus.schemas import GraspTaken, JsonCodec, Optimum, SimHand
+from app.bus.session import free_tcp_port, get_config
 from app.services.harness import HeadlessSystem
 from app.services.launcher import services_for
 from app.services.settings import Settings
 from tests.browser.conftest import artifacts_dir, screenshot
 
 START_TIMEOUT_S = 180.0  # seven processes importing numpy, Pinocchio and numba on two loaded cores
-PAGE_TIMEOUT_MS = 60_000
+PAGE_TIMEOUT_MS = 120_000  # software WebGL at load 10: the first frames of the scene took 30-42 s
+MAX_ACCEPTS = 3  # the grasp service refuses a tool outside the capture tolerance; settle and try again
 
 
 @dataclass
@@ -87,8 +90,8 @@ def _open_view(context: Any, system: RunningSystem, role: str) -> Any:
     screenshot(page, f"landing-{role}")
     link = page.get_by_role("link", name="3D guidance view")
     assert link.get_attribute("href") == "/view/"
-    # Software WebGL on a 2-core machine: half the pixel density keeps the page responsive (a viser option).
-    page.goto(f"{system.url}/view/?fixedDpr=0.5")
+    # Software WebGL on a 2-core machine: a quarter of the pixel density keeps the page lighter (a viser option).
+    page.goto(f"{system.url}/view/?fixedDpr=0.25")
     try:
         page.get_by_text(f"Role: {role}").wait_for()
     except Exception:
@@ -96,6 +99,9 @@ def _open_view(context: Any, system: RunningSystem, role: str) -> Any:
         (artifacts_dir() / f"failed-{role}.txt").write_text(page.inner_text("body"))
         raise
     page.get_by_text("H (eq. 8), low to high").wait_for()  # the cost map's legend: the map has arrived
+    # Let the scene's first frames (shader compilation, the environment map) pass before using the page.
+    for _ in range(2):
+        page.evaluate("() => new Promise(done => requestAnimationFrame(() => done(true)))")
     return page
 
 
@@ -117,3 +123,61 @@ def test_trainee_view_loads_through_the_front_door_with_the_cost_map(context: An
     assert heat_map.count() >= 1
     path = screenshot(page, "view-trainee")
     assert path.stat().st_size > 10_000
+
+
+def _records(database: Path) -> list[dict[str, Any]]:
+    with sqlite3.connect(database) as db:
+        db.row_factory = sqlite3.Row
+        return [dict(row) for row in db.execute("SELECT * FROM attempts ORDER BY id")]
+
+
+def test_a_grasp_accepted_through_the_page_is_recorded_in_the_database(context: Any, system: RunningSystem) -> None:
+    bus, app = system.bus, system.bus.keys.app
+    optimum = bus.wait_for(app.optimiser_optimum, JsonCodec(Optimum), lambda m: m.feasible, timeout_s=120.0)
+    assert optimum.z_star is not None
+    page = _open_view(context, system, "trainee")
+    # The trainee's hand (the simulated operator) reaches for z*, pulled by the guidance; then the trainee
+    # clicks the page's button, as a person would, and the grasp service judges the tool against the needle.
+    bus.publish(app.sim_hand, JsonCodec(SimHand), SimHand(stamp=time.time(), z=optimum.z_star))
+    taken: GraspTaken | None = None
+    for _ in range(MAX_ACCEPTS):
+        bus.settle_hand(timeout_s=30.0)
+        with bus.expect(app.grasp_taken, JsonCodec(GraspTaken)) as answer:
+            page.get_by_role("button", name="Accept grasp").click()
+            taken = answer.wait(timeout_s=60.0)
+        if taken.accepted:
+            break
+    assert taken is not None and taken.accepted, taken
+    page.get_by_text("accept requested").wait_for()
+    deadline = time.monotonic() + 30.0
+    while True:
+        rows = [r for r in _records(system.database) if r["z_n"] is not None]
+        if rows or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    assert rows, f"no attempt with a grasp in {system.database}: {_records(system.database)}"
+    record = rows[-1]
+    assert record["trainee"] == "trainee"
+    assert record["status"] in ("grasped", "completed")
+    assert (record["z_n"], record["z_alpha_rad"]) == pytest.approx(taken.z)
+    assert record["cost_ratio"] == pytest.approx(taken.H / optimum.H, rel=1e-6)
+    screenshot(page, "view-trainee-accepted")
+
+
+def test_an_observer_page_cannot_change_a_gain(context: Any, system: RunningSystem) -> None:
+    before = get_config(system.bus.session, system.bus.keys.app, "guidance").values["stiffness"]
+    page = _open_view(context, system, "observer")
+    field = page.get_by_label("K_p trans [N/m]")
+    apply = page.get_by_role("button", name="Apply gains")
+    assert field.is_disabled() and apply.is_disabled()
+    screenshot(page, "view-observer")
+    # Past what the page allows: enable the inputs in the DOM and send a change and an Apply anyway. The
+    # dashboard judges the sender's connection (observer), refuses both, and puts the value back.
+    field.evaluate("el => { el.disabled = false; el.removeAttribute('data-disabled'); }")
+    apply.evaluate("el => { el.disabled = false; el.removeAttribute('data-disabled'); }")
+    field.fill("5")
+    field.press("Enter")
+    apply.click()
+    page.get_by_text("Refused: a observer may not change").first.wait_for()
+    assert get_config(system.bus.session, system.bus.keys.app, "guidance").values["stiffness"] == before
+    screenshot(page, "view-observer-refused")

@@ -9,7 +9,7 @@ import pytest
 from app.bus.schemas import Gains, Payload
 from app.dashboard.commands import CommandHandlers
 from app.dashboard.gains_form import FIELDS, derived, form_from_gains, gains_from_form
-from app.dashboard.roles import PERMISSIONS, Role, role_from_request
+from app.dashboard.roles import PERMISSIONS, USER_HEADER, Role, role_from_request, user_from_headers
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 
 ROLE_CASES = [
@@ -26,6 +26,25 @@ ROLE_CASES = [
 @pytest.mark.parametrize(("headers", "path", "expected"), ROLE_CASES)
 def test_role_from_request(headers: dict[str, str], path: str, expected: Role) -> None:
     assert role_from_request(headers, path) is expected
+
+
+@pytest.mark.parametrize(
+    ("headers", "expected"),
+    [
+        ({}, None),
+        ({USER_HEADER: "alice.b-1"}, "alice.b-1"),
+        ({USER_HEADER: "a b"}, None),
+        ({USER_HEADER: "x" * 65}, None),
+    ],
+)
+def test_user_from_request(headers: dict[str, str], expected: str | None) -> None:
+    assert user_from_headers(headers) == expected
+
+
+def test_an_accept_carries_who_clicked() -> None:
+    handlers, sent = _handlers()
+    assert handlers.accept_grasp(Role.TRAINEE, "alice").ok and handlers.accept_grasp(Role.SUPERVISOR).ok
+    assert [(name, getattr(p, "user", "-")) for name, p in sent] == [("accept_grasp", "alice"), ("accept_grasp", None)]
 
 
 def _handlers() -> tuple[CommandHandlers, list[tuple[str, Payload]]]:

@@ -87,7 +87,7 @@ async def _view_websocket(ws: WebSocket, path: str) -> None:
     proxy = _proxy(ws)
     try:
         upstream = await proxy.open_upstream(
-            path, role=principal.role, subprotocols=list(ws.scope.get("subprotocols", []))
+            path, role=principal.role, user=principal.user, subprotocols=list(ws.scope.get("subprotocols", []))
         )
     except ApiError as exc:
         await _refuse(ws, exc, "dashboard")
