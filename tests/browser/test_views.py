@@ -29,6 +29,7 @@ from tests.browser.conftest import artifacts_dir, screenshot
 
 START_TIMEOUT_S = 180.0  # seven processes importing numpy, Pinocchio and numba on two loaded cores
 PAGE_TIMEOUT_MS = 120_000  # software WebGL at load 10: the first frames of the scene took 30-42 s
+VISER_LOADER_EVAL = "uncaught: Evaluating a string as JavaScript violates the following Content Security Policy"
 MAX_ACCEPTS = 3  # the grasp service refuses a tool outside the capture tolerance; settle and try again
 
 
@@ -85,6 +86,10 @@ def _open_view(context: Any, system: RunningSystem, role: str) -> Any:
     """Sign in with ``role``'s link, follow the landing page's link to the 3D view, wait until it is live."""
     page = context.new_page()
     page.set_default_timeout(PAGE_TIMEOUT_MS)
+    problems: list[str] = []  # what the page itself reports: uncaught errors, console errors (CSP refusals)
+    page.on("pageerror", lambda error: problems.append(f"uncaught: {error} {error.stack}"))
+    page.on("console", lambda m: problems.append(f"{m.text} {m.location}") if m.type == "error" else None)
+    page.problems = problems
     page.goto(system.link(role))
     assert page.url.rstrip("/") == system.url, "the sign-in link must land on the front page without the token"
     screenshot(page, f"landing-{role}")
@@ -117,6 +122,12 @@ def test_no_token_no_page(context: Any, system: RunningSystem) -> None:
 def test_trainee_view_loads_through_the_front_door_with_the_cost_map(context: Any, system: RunningSystem) -> None:
     page = _open_view(context, system, "trainee")
     page.get_by_role("button", name="Accept grasp").wait_for()
+    # The page runs under the front door's Content-Security-Policy without a refusal or an uncaught error,
+    # but one known refusal: code in viser's bundle, called from its WebAssembly, evaluates a string, which the
+    # policy refuses ('unsafe-eval' stays out of it); everything these tests use works without it.
+    (artifacts_dir() / "view-trainee-console.txt").write_text("\n".join(page.problems))
+    unexpected = [p for p in page.problems if not p.startswith(VISER_LOADER_EVAL)]
+    assert unexpected == [], unexpected
     assert page.get_by_role("button", name="Accept grasp").is_enabled()
     # The heat map image of the cost map is in the panel.
     heat_map = page.get_by_role("img").filter(has_not_text="")
