@@ -100,14 +100,13 @@ def test_a_given_z_at_the_edge_of_the_box_flags_limit_contact(referee: GraspRefe
     assert outcome.min_limit_margin == 0.0 and outcome.min_limit_margin_joint is not None
 
 
-def test_bad_z_is_refused_counted_and_the_next_request_is_answered(
-    client: zenoh.Session, referee: GraspReferee, answers: Answers
-) -> None:
+def test_bad_z_is_refused_counted_and_the_next_request_is_answered(referee: GraspReferee, answers: Answers) -> None:
     key = answers.key
     before = referee.ctx.counters.get(key).rejected
     refused_before = referee.previews_refused
     # NaN cannot be built into a RunStitch; a raw sender can still put it on the wire (as JSON's NaN literal).
-    client.put(key, encode(RunStitch(stamp=1.0, request_id="nan", z=(0.5, 0.0))).replace(b"0.5", b"NaN"))
+    # Through the same publisher as the next request, so the service hears them in this order.
+    answers.command.put_bytes(encode(RunStitch(stamp=1.0, request_id="nan", z=(0.5, 0.0))).replace(b"0.5", b"NaN"))
     answers.send("out-of-range", (1.5, 0.0))  # n beyond n_max = 1
     refusal = answers.refusal("out-of-range")
     assert refusal.code == "invalid_z" and "grasp box" in refusal.reason
