@@ -11,13 +11,12 @@ preview outcome (``StitchOutcome.kind`` "preview", from any client or the API) i
 :class:`~app.dashboard.stitch_preview.StitchPlayback`, one frame per tick: the instrument and the needle
 follow the trace, live PSM and needle updates wait, and the live pose returns when it is over.
 
-Port: ``NEEDLEGUIDE_DASHBOARD_PORT`` (default 8080), or ``port=`` to :func:`main`. viser moves to the
-next port when one is taken; the dashboard refuses that instead (the front door proxies a fixed port).
+Port: ``Settings.dashboard_port`` (``NEEDLEGUIDE_DASHBOARD_PORT``, default 8080), or ``port=`` to :func:`main`.
+viser moves to the next port when one is taken; the dashboard refuses that (the front door proxies a fixed port).
 """
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from collections.abc import Callable
@@ -70,27 +69,11 @@ from app.services.runtime import ServiceContext, pace, run_service
 from app.services.settings import Settings
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 
-__all__ = ["DEFAULT_PORT", "DEFAULT_RATE_HZ", "Dashboard", "TickStats", "dashboard_port", "main"]
+__all__ = ["DEFAULT_RATE_HZ", "Dashboard", "TickStats", "main"]
 
-DEFAULT_PORT = 8080
-PORT_ENV = "NEEDLEGUIDE_DASHBOARD_PORT"
 DEFAULT_RATE_HZ = 60.0  # scene updates per second (the issue asks for >= 30 with five viewers)
 HEATMAP_PERIOD_S = 0.2  # the 2-D map is re-encoded as an image at most 5 times a second
 _COMMANDS = ("accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "run_stitch", "scenario")
-
-
-def dashboard_port(environ: dict[str, str] | None = None) -> int:
-    """The port from ``NEEDLEGUIDE_DASHBOARD_PORT`` (1-65535), else 8080."""
-    text = (os.environ if environ is None else environ).get(PORT_ENV)
-    if text is None:
-        return DEFAULT_PORT
-    try:
-        port = int(text)
-    except ValueError as exc:
-        raise DashboardError(f"{PORT_ENV} must be an integer port 1-65535, got {text!r}") from exc
-    if not 1 <= port <= 65535:
-        raise DashboardError(f"{PORT_ENV} must be in 1-65535, got {port}")
-    return port
 
 
 @dataclass
@@ -169,7 +152,9 @@ class Dashboard:
         if self.server.get_port() != port:
             bound = self.server.get_port()
             self.server.stop()
-            raise DashboardError(f"port {port} is taken (viser would have moved to {bound}); set {PORT_ENV}")
+            raise DashboardError(
+                f"port {port} is taken (viser would have moved to {bound}); set NEEDLEGUIDE_DASHBOARD_PORT"
+            )
         self.port = port
         refuse_share_links(self.server, ctx.counters, ctx.log)
         self.roles: dict[int, Role] = {}
@@ -492,10 +477,11 @@ def main(
     on_ready: Callable[[Dashboard], None] | None = None,
 ) -> int:
     """Run the dashboard service until SIGINT/SIGTERM (or ``ctx.stop``); ``on_ready`` gets the Dashboard."""
-    chosen = dashboard_port() if port is None else port
+    settings = settings or Settings()
+    chosen = settings.dashboard_port if port is None else port
     return run_service(
         "dashboard",
-        settings or Settings(),
+        settings,
         lambda ctx: _body(ctx, port=chosen, rate_hz=rate_hz, on_ready=on_ready),
     )
 
