@@ -25,7 +25,8 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from typing import Literal
+from collections.abc import Callable
+from typing import Literal, TypeVar
 
 import numpy as np
 
@@ -52,6 +53,7 @@ from app.sim.stitch_execution import GraspExecution, execute_grasp, stitch_figur
 
 __all__ = ["GraspReferee", "PreviewRefused", "main", "stitch_outcome"]
 
+R = TypeVar("R")
 MAX_STATE_AGE_S = 0.5  # PSM and needle poses older than this are not judged
 PREVIEW_QUEUE = 2  # run_stitch requests waiting behind the one running; more are refused (each 0.1-3 s)
 
@@ -117,31 +119,37 @@ class GraspReferee:
         except queue.Full:
             self._refuse(request, PreviewRefused("busy", f"{PREVIEW_QUEUE} stitch previews already queued; try again"))
 
-    def run(self) -> None:
+    def _serve(self, requests: queue.Queue[R], handle: Callable[[R], None]) -> None:
+        """One worker: take each request off ``requests`` and ``handle`` it, until ``ctx.stop``."""
         while not self.ctx.stop.is_set():
             try:
-                request = self._requests.get(timeout=0.1)
+                request = requests.get(timeout=0.1)
             except queue.Empty:
                 continue
-            try:
-                self.judge(user=request.user)
-            except NeedleGuideError as exc:
-                self.ctx.log.warning("accept_grasp refused: %s", exc)
+            handle(request)
+
+    def run(self) -> None:
+        """The accept worker: one ``accept_grasp`` at a time."""
+        self._serve(self._requests, self._judge_request)
+
+    def _judge_request(self, request: AcceptGrasp) -> None:
+        try:
+            self.judge(user=request.user)
+        except NeedleGuideError as exc:
+            self.ctx.log.warning("accept_grasp refused: %s", exc)
 
     def run_previews(self) -> None:
-        """The preview worker: one ``run_stitch`` at a time, until ``ctx.stop``; nothing it meets stops it."""
-        while not self.ctx.stop.is_set():
-            try:
-                request = self._previews.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            try:
-                self.preview(request)
-            except NeedleGuideError as exc:
-                self._refuse(request, exc)
-            except Exception as exc:  # a bug in the stitch must not end the worker: count it, answer, go on
-                self.ctx.counters.handler_error(self.ctx.keys.app.command("run_stitch"), exc)
-                self._refuse(request, exc, counted=True)
+        """The preview worker: one ``run_stitch`` at a time; nothing it meets stops it."""
+        self._serve(self._previews, self._preview_request)
+
+    def _preview_request(self, request: RunStitch) -> None:
+        try:
+            self.preview(request)
+        except NeedleGuideError as exc:
+            self._refuse(request, exc)
+        except Exception as exc:  # a bug in the stitch must not end the worker: count it, answer, go on
+            self.ctx.counters.handler_error(self.ctx.keys.app.command("run_stitch"), exc)
+            self._refuse(request, exc, counted=True)
 
     def start(self) -> list[threading.Thread]:
         """Start the accept and preview workers (daemon threads that end with ``ctx.stop``)."""
