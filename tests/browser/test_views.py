@@ -8,6 +8,7 @@ test to see what the clicks did; the training records are read from the real SQL
 from __future__ import annotations
 
 import json
+import re
 import sqlite3
 import time
 import urllib.error
@@ -30,6 +31,7 @@ from tests.browser.conftest import artifacts_dir, screenshot
 START_TIMEOUT_S = 180.0  # seven processes importing numpy, Pinocchio and numba on two loaded cores
 PAGE_TIMEOUT_MS = 120_000  # software WebGL at load 10: the first frames of the scene took 30-42 s
 VISER_LOADER_EVAL = "uncaught: Evaluating a string as JavaScript violates the following Content Security Policy"
+STITCH_PLAYED = re.compile(r"Run stitch from z = .*\(played\): (clear: min margin|joint-limit|near-singular)")
 MAX_ACCEPTS = 3  # the grasp service refuses a tool outside the capture tolerance; settle and try again
 
 
@@ -128,6 +130,10 @@ def test_trainee_view_loads_through_the_front_door_with_the_cost_map(context: An
     (artifacts_dir() / "view-trainee-console.txt").write_text("\n".join(page.problems))
     unexpected = [p for p in page.problems if not p.startswith(VISER_LOADER_EVAL)]
     assert unexpected == [], unexpected
+    # "Run stitch": the grasp service plays the stitch from z*, the scene replays it and ends on its flag.
+    page.get_by_role("button", name="Run stitch").click()
+    page.get_by_text(STITCH_PLAYED).wait_for()
+    screenshot(page, "view-trainee-stitch-played")
     assert page.get_by_role("button", name="Accept grasp").is_enabled()
     # The heat map image of the cost map is in the panel.
     heat_map = page.get_by_role("img").filter(has_not_text="")
