@@ -12,10 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from app.bus.schemas import GuidanceState
 from app.dashboard.colors import ramp
 from app.kinematics.se3 import Array
 
-__all__ = ["ARROW_M_PER_N", "ForceArrow", "force_arrow"]
+__all__ = ["ARROW_M_PER_N", "ForceArrow", "force_arrow", "guidance_text"]
 
 ARROW_M_PER_N = 0.01  # [m/N] 1 cm of arrow per newton: the 3 N cap is a 3 cm arrow beside a 26 mm needle
 
@@ -57,3 +58,20 @@ def force_arrow(
         color,  # type: ignore[arg-type]
         f"{magnitude:.2f} N  {torque * 1e3:.0f} mN·m",
     )
+
+
+def guidance_text(state: GuidanceState | None) -> str:
+    """One line for every viewer on what the guidance is doing: pulling (force, distance to the target),
+    on without a target, off, or the fault that stopped it (and how it comes back). Values are rounded so
+    the text, and the message that carries it, only change when something a person can read changes."""
+    if state is None:
+        return "**Guidance:** no state from the guidance service"
+    if state.fault is not None:
+        return f"**Guidance fault:** {state.fault}. The cue is zero; fresh data and Guidance on resume it."
+    if not state.enabled:
+        return "**Guidance off**"
+    force = float(np.linalg.norm(np.asarray(state.wrench[:3], dtype=float)))
+    if state.distance_m is None:
+        return "**Guidance on:** no target (waiting for an optimum)"
+    capped = " (capped)" if state.status == "capped" else ""
+    return f"**Guidance on:** {force:.1f} N{capped}, {state.distance_m * 1e3:.0f} mm from z*"

@@ -52,7 +52,7 @@ from app.bus.session import (
 from app.dashboard.commands import CommandHandlers, Outcome
 from app.dashboard.driving import DriveControls
 from app.dashboard.errors import DashboardError
-from app.dashboard.force import force_arrow
+from app.dashboard.force import force_arrow, guidance_text
 from app.dashboard.heatmap import heat_map
 from app.dashboard.instrument import InstrumentGeometry, instrument_geometry
 from app.dashboard.lockdown import refuse_share_links
@@ -72,6 +72,7 @@ from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 __all__ = ["DEFAULT_RATE_HZ", "Dashboard", "TickStats", "main"]
 
 DEFAULT_RATE_HZ = 60.0  # scene updates per second (the issue asks for >= 30 with five viewers)
+GUIDANCE_SILENT_S = 0.5  # no guidance state for this long: the panel says so and no force is drawn
 HEATMAP_PERIOD_S = 0.2  # the 2-D map is re-encoded as an image at most 5 times a second
 _COMMANDS = ("accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "run_stitch", "scenario")
 
@@ -169,6 +170,7 @@ class Dashboard:
         )
         self.legend = self.server.gui.add_markdown("waiting for the cost map")
         self.grasp_status = self.server.gui.add_markdown("")
+        self.guidance_status = self.server.gui.add_markdown(guidance_text(None))  # on, off, or why not
         self.stitch_status = self.server.gui.add_markdown("")  # the "Run stitch" preview: playing, then its flag
         self.playback: StitchPlayback | None = None
         self.plots = LivePlots(self.server.gui)
@@ -336,6 +338,8 @@ class Dashboard:
         state = self._fresh(self.guidance)
         if state is not None:
             self._update_guidance(state)
+        else:
+            self._check_guidance_silent(time.monotonic())
         taken = self._fresh(self.taken)
         if taken is not None:
             verdict = "accepted" if taken.accepted else "refused"
@@ -395,6 +399,9 @@ class Dashboard:
             panels = list(self.panels.values())
         for panel in panels:
             panel.sync_guidance(state.enabled)
+        text = guidance_text(state)
+        if text != self.guidance_status.content:
+            self.guidance_status.content = text
         if self.instrument is None or not state.enabled:
             self.painter.update_force(None)
             return
@@ -406,6 +413,18 @@ class Dashboard:
                 force_cap_N=state.force_cap_N,
             )
         )
+
+    def _check_guidance_silent(self, now_s: float) -> None:
+        """No guidance state for :data:`GUIDANCE_SILENT_S`: say so (the service is down or cut off) and draw
+        no force, rather than leave its last words on the screen."""
+        received = self.guidance.get()
+        age = None if received is None else now_s - received.arrival_s
+        if age is not None and age < GUIDANCE_SILENT_S:
+            return
+        text = guidance_text(None) + ("" if age is None else f" for {age:.0f} s")
+        if text != self.guidance_status.content:
+            self.guidance_status.content = text
+            self.painter.update_force(None)
 
     def _update_heatmap(self) -> None:
         now = time.monotonic()

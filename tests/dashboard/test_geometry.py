@@ -159,3 +159,19 @@ def test_tissue_pad_and_tip_path_meet_the_insertion_and_exit_points(port: GraspP
     assert np.min(np.linalg.norm(path - pad.insertion_world, axis=1)) < 1e-3
     assert np.min(np.linalg.norm(path - pad.exit_world, axis=1)) < 1e-3
     np.testing.assert_allclose(pad.T_world_pad[:3, 2], [0, 0, 1], atol=1e-12)
+
+
+def test_guidance_text_says_pulling_off_or_the_fault() -> None:
+    from app.bus.schemas import GuidanceState
+    from app.dashboard.force import guidance_text
+
+    base = GuidanceState(
+        stamp=1.0, seq=1, enabled=True, fault=None, wrench=(3.0, 0.0, 0.0, 0.0, 0.0, 0.0), distance_m=0.05,
+        force_cap_N=3.0, torque_cap_Nm=0.1, status="capped",
+    )  # fmt: skip
+    assert guidance_text(base) == "**Guidance on:** 3.0 N (capped), 50 mm from z*"
+    assert "no target" in guidance_text(base.model_copy(update={"distance_m": None}))
+    assert guidance_text(base.model_copy(update={"enabled": False})) == "**Guidance off**"
+    faulted = guidance_text(base.model_copy(update={"enabled": False, "fault": "no target: optimum stale 3.0 s"}))
+    assert faulted.startswith("**Guidance fault:** no target: optimum stale 3.0 s")
+    assert "no state" in guidance_text(None)

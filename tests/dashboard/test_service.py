@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 import time
 import urllib.request
+from collections.abc import Callable
 
 import numpy as np
 
 from app.bus.cdr import JOINT_STATE
 from app.bus.messages import JointStateMsg, Stamp
-from app.bus.schemas import Gains, JsonCodec
+from app.bus.schemas import Gains, GuidanceState, JsonCodec
 from app.bus.session import STATE, declare_publisher, declare_subscriber
 from app.dashboard.roles import ROLE_HEADER, Role
 from app.dashboard.service import Dashboard
@@ -121,3 +122,35 @@ def test_scene_rate_with_five_viewers(live: tuple[HeadlessSystem, Dashboard]) ->
     finally:
         for c in clients:
             c.close()
+
+
+def _guidance_state(**changes: object) -> GuidanceState:
+    values: dict[str, object] = {
+        "stamp": time.time(), "seq": 1, "enabled": True, "fault": None, "wrench": (1.2, -1.6, 0.0, 0.0, 0.0, 0.0),
+        "distance_m": 0.0123, "force_cap_N": 3.0, "torque_cap_Nm": 0.1,
+    }  # fmt: skip
+    return GuidanceState.model_validate({**values, **changes})
+
+
+def test_every_viewer_reads_what_the_guidance_does_and_why_it_stopped(live: tuple[HeadlessSystem, Dashboard]) -> None:
+    system, dash = live
+    with declare_publisher(
+        system.session, system.keys.app.guidance_state, JsonCodec(GuidanceState), qos=STATE
+    ) as guidance:
+        assert guidance.wait_for_subscribers(5.0)
+
+        def shows(state: GuidanceState, text: str) -> Callable[[], bool]:
+            def check() -> bool:
+                guidance.put(state.model_copy(update={"stamp": time.time()}))
+                return text in dash.guidance_status.content
+
+            return check
+
+        wait_until(shows(_guidance_state(), "**Guidance on:** 2.0 N, 12 mm from z*"), 10.0, "the pull")
+        fault = "watchdog: stale MTMR/measured_js 3.4 ms (limit 3 periods)"
+        stopped = _guidance_state(enabled=False, fault=fault, wrench=(0.0,) * 6)
+        wait_until(shows(stopped, f"**Guidance fault:** {fault}"), 10.0, "the fault text")
+        arrow = dash.painter.handles.get("/guidance/force")
+        assert arrow is None or not arrow.visible  # no force drawn while faulted
+    # The guidance falls silent (its service died): the panel says so instead of keeping its last words.
+    wait_until(lambda: "no state from the guidance service" in dash.guidance_status.content, 10.0, "silence shown")
