@@ -123,6 +123,15 @@ class Pose(Payload):
         return self
 
 
+class CostDefinition(Payload):
+    """Which H (eqs. 8-11) an optimum minimised: h = (1/lambda) sum h_j + w_s h_s integrated over N stitch
+    samples. Whoever compares an H with z*'s (the grasp service's H(z), the records' H(z)/H(z*)) uses it."""
+
+    samples: Annotated[int, Field(ge=5, le=1001)]
+    joint_limit_lambda: Annotated[float, Field(gt=0.0, le=1e3)]
+    manipulability_weight: Annotated[float, Field(ge=0.0, le=1e3)]
+
+
 class Iterate(Payload):
     """One accepted iterate of the projected descent (eq. 12-13): the grasp and its cost."""
 
@@ -149,6 +158,9 @@ class Optimum(Payload):
     # The descent that found z*: its start, then every accepted iterate, so H never increases along it (eq. 12-13
     # with Armijo). Optional: added in v1, older senders leave it empty.
     history: list[Iterate] = Field(default_factory=list, max_length=MAX_OPTIMUM_HISTORY)
+    # The H this optimum minimised (weights and samples, settable on the optimiser). Optional: added in v1,
+    # older senders leave it out and readers then assume the scenario's own.
+    cost: CostDefinition | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> Self:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,6 +78,20 @@ class GraspProblem:
             manipulability_weight=scenario.cost.manipulability_weight,
         )
         return cls(scenario, psm, kin, limits, manifold, stitch, cost)
+
+    def with_cost(
+        self, *, joint_limit_lambda: float | None = None, manipulability_weight: float | None = None
+    ) -> GraspProblem:
+        """The same problem with other weights of eqs. 8-10 (None keeps this problem's); the stitch samples
+        come from :meth:`from_name`. Raises ValueError for a weight out of range."""
+        lam = 1.0 / self.cost.inv_lambda if joint_limit_lambda is None else float(joint_limit_lambda)
+        w_s = self.cost.w_manip if manipulability_weight is None else float(manipulability_weight)
+        if not (math.isfinite(lam) and lam > 0.0 and math.isfinite(w_s) and w_s >= 0.0):
+            raise ValueError(f"joint_limit_lambda must be > 0 and manipulability_weight >= 0, got {lam}, {w_s}")
+        cost = GraspCost(
+            self.kin, self.limits, self.manifold, self.stitch, joint_limit_lambda=lam, manipulability_weight=w_s
+        )
+        return dataclasses.replace(self, cost=cost)
 
     @property
     def z0(self) -> Array:

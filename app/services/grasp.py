@@ -45,6 +45,7 @@ from app.bus.schemas import (
 )
 from app.control.grasp_acceptance import GraspAttempt, attempt_grasp
 from app.errors import InvalidGraspError, NeedleGuideError
+from app.grasp.cost import CostBatch
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import Array, transform_inverse
 from app.services.runtime import ServiceContext, run_service
@@ -74,6 +75,7 @@ class GraspReferee:
 
         self.ctx = ctx
         self.problem = problem
+        self._scored: tuple[tuple[int, float, float], GraspProblem] | None = None  # see scoring_problem()
         robot, app = ctx.keys.robot, ctx.keys.app
         self._psm_cp = declare_latest(ctx.session, robot.psm_measured_cp, POSE_STAMPED, counters=ctx.counters)
         self._psm_js = declare_latest(ctx.session, robot.psm_measured_js, JOINT_STATE, counters=ctx.counters)
@@ -220,7 +222,7 @@ class GraspReferee:
         attempt = attempt_grasp(
             self.problem, T_base_needle, tip.to_transform(), np.asarray(joints.position, dtype=float)
         )
-        self._publish(attempt, user)
+        self._publish(attempt, user, needle.to_transform())
         return attempt
 
     def z_star(self) -> Array | None:
@@ -230,10 +232,36 @@ class GraspReferee:
             return None
         return np.asarray(received.message.z_star, dtype=float)
 
-    def _publish(self, attempt: GraspAttempt, user: str | None = None) -> None:
+    def scoring_problem(self) -> GraspProblem:
+        """The problem whose H the newest optimum minimised (``Optimum.cost``: samples and weights, which the
+        optimiser's configuration may have changed), so H(z) here and z*'s H there are the same function;
+        this service's own when the optimum says nothing."""
+        received = self._optimum.get()
+        definition = None if received is None else received.message.cost
+        if definition is None:
+            return self.problem
+        key = (definition.samples, definition.joint_limit_lambda, definition.manipulability_weight)
+        if self._scored is None or self._scored[0] != key:
+            scored = GraspProblem.from_scenario(self.problem.scenario, samples=definition.samples).with_cost(
+                joint_limit_lambda=definition.joint_limit_lambda,
+                manipulability_weight=definition.manipulability_weight,
+            )
+            self._scored = (key, scored)
+        return self._scored[1]
+
+    def H_at(self, z: Array, T_world_needle: Array | None) -> CostBatch:
+        """H of grasp ``z`` with the stitch where the needle is (measured), as the optimiser computes z*'s."""
+        problem = self.scoring_problem()
+        cost = problem.cost
+        if T_world_needle is not None:
+            T_delta = T_world_needle @ transform_inverse(problem.stitch.T_world_needle(0.0))
+            cost = cost.with_stitch(problem.stitch.moved(T_delta))
+        return cost.evaluate(problem.manifold.clip(z))
+
+    def _publish(self, attempt: GraspAttempt, user: str | None = None, T_world_needle: Array | None = None) -> None:
         acc = attempt.acceptance
         z = acc.z_taken
-        batch = self.problem.cost.evaluate(self.problem.manifold.clip(z))
+        batch = self.H_at(z, T_world_needle)
         z_star = self.z_star()
         distance = 0.0
         if z_star is not None:

@@ -21,7 +21,8 @@ yields NaN, no feasible grasp, or an unreachable target publishes ``feasible: fa
 The newest optimum is republished every ``REPUBLISH_INTERVAL_S`` for services that join later.
 
 Subscriber callbacks only store what arrived and wake the service thread; every solve runs in that thread.
-Config (``needleguide/config/optimiser/get|set``): ``grid``, ``samples``, ``max_seeds``, ``min_interval_s``,
+Config (``needleguide/config/optimiser/get|set``): ``grid``, ``samples``, ``joint_limit_lambda``,
+``manipulability_weight``, ``max_seeds``, ``min_interval_s``,
 ``max_alternatives`` (settable), ``scenario`` and ``solves`` (read only).
 """
 
@@ -47,6 +48,7 @@ from app.bus.schemas import (
     Branch,
     CommandCodec,
     ConfigValue,
+    CostDefinition,
     Costmap,
     GraspCandidate,
     Iterate,
@@ -88,6 +90,7 @@ MOVE_TOLERANCE_RAD = 1e-3  # [rad]
 IDLE_WAIT_S = 0.05  # [s] the service thread wakes at least this often (periodic work, stop)
 OPTIMISER_NICENESS = 5  # background work: on 2 cores the 1 kHz guidance loop must win the CPU
 MAX_GRID = 128  # cells per side: a 128 x 128 map always fits the JSON size limit (app.bus.schemas)
+MAX_COST_WEIGHT = 1e3  # joint_limit_lambda, manipulability_weight: at most this (CostDefinition allows no more)
 
 
 @dataclass(frozen=True)
@@ -99,6 +102,8 @@ class OptimiserConfig:
     max_seeds: int = 8  # basins refined by the global search
     min_interval_s: float = 1.0 / 30.0  # [s] between two re-optimisations (docs/bus.md: <= 30 Hz)
     max_alternatives: int = 8  # ranked alternatives published besides z*
+    joint_limit_lambda: float | None = None  # lambda of eq. 9 (h_j / lambda); None: the scenario's
+    manipulability_weight: float | None = None  # w_s of eq. 8; None: the scenario's
 
     def __post_init__(self) -> None:
         checks = (
@@ -113,6 +118,14 @@ class OptimiserConfig:
             isinstance(self.samples, bool) or not isinstance(self.samples, int) or not 5 <= self.samples <= 1001
         ):
             raise ValueError(f"samples must be an integer in [5, 1001], got {self.samples!r}")
+        weights: tuple[tuple[str, float | None, bool], ...] = (
+            ("joint_limit_lambda", self.joint_limit_lambda, False),
+            ("manipulability_weight", self.manipulability_weight, True),
+        )
+        for name, weight, zero_allowed in weights:
+            if weight is not None and not _weight_ok(weight, zero_allowed=zero_allowed):
+                bound = "[0, 1000]" if zero_allowed else "(0, 1000]"
+                raise ValueError(f"{name} must be a number in {bound}, got {weight!r}")
         interval = self.min_interval_s
         if isinstance(interval, bool) or not isinstance(interval, int | float) or not 0.0 <= interval <= 10.0:
             raise ValueError(f"min_interval_s must be a number of seconds in [0, 10], got {interval!r}")
@@ -123,9 +136,16 @@ class OptimiserConfig:
         if unknown:
             raise ValueError(f"unknown or read-only optimiser settings {unknown}; settable: {sorted(settable)}")
         changes = dict(values)
-        if isinstance(changes.get("min_interval_s"), int) and not isinstance(changes["min_interval_s"], bool):
-            changes["min_interval_s"] = float(changes["min_interval_s"])  # type: ignore[arg-type]
+        for name in ("min_interval_s", "joint_limit_lambda", "manipulability_weight"):
+            if isinstance(changes.get(name), int) and not isinstance(changes[name], bool):
+                changes[name] = float(changes[name])  # type: ignore[arg-type]
         return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
+
+
+def _weight_ok(value: object, *, zero_allowed: bool) -> bool:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        return False
+    return (value >= 0.0 if zero_allowed else value > 0.0) and value <= MAX_COST_WEIGHT
 
 
 @dataclass(frozen=True)
@@ -184,7 +204,9 @@ class OptimumTracker:
     # ------------------------------------------------------------------ state
     def load(self, scenario: str) -> None:
         """Load ``scenario`` (UnknownNameError/DescriptionError if it cannot be); needle back at its start."""
-        self.base = GraspProblem.from_name(scenario, samples=self.config.samples)
+        self.base = GraspProblem.from_name(scenario, samples=self.config.samples).with_cost(
+            joint_limit_lambda=self.config.joint_limit_lambda, manipulability_weight=self.config.manipulability_weight
+        )
         self.scenario = scenario
         self.T_world_needle_start = self.base.stitch.T_world_needle(0.0)
         self.T_delta_world = np.eye(4)
@@ -193,12 +215,25 @@ class OptimumTracker:
         self.alternatives: list[Array] = []
 
     def reconfigure(self, config: OptimiserConfig) -> None:
-        resample = config.samples != self.config.samples
+        resample = self.cost_changed(config)
         self.config = config
         if resample:
             T_delta = self.T_delta_world
             self.load(self.scenario)
             self.T_delta_world = T_delta
+
+    def cost_changed(self, config: OptimiserConfig) -> bool:
+        """Whether ``config`` defines another H than the one in use (samples or weights)."""
+        fields = ("samples", "joint_limit_lambda", "manipulability_weight")
+        return any(getattr(config, f) != getattr(self.config, f) for f in fields)
+
+    def cost_definition(self) -> CostDefinition:
+        cost = self.problem.cost
+        return CostDefinition(
+            samples=self.problem.stitch.n_samples,
+            joint_limit_lambda=float(1.0 / cost.inv_lambda),
+            manipulability_weight=float(cost.w_manip),
+        )
 
     @property
     def T_world_needle(self) -> Array:
@@ -310,6 +345,7 @@ class OptimumTracker:
             solve_time_s=solve_time_s,
             T_psmbase_tip=pose_payload(T_psmbase_tip),
             history=descent_history(best),
+            cost=self.cost_definition(),
         )
 
 
@@ -406,6 +442,8 @@ class OptimiserService:
             "max_seeds": cfg.max_seeds,
             "min_interval_s": cfg.min_interval_s,
             "max_alternatives": cfg.max_alternatives,
+            "joint_limit_lambda": float(1.0 / self.tracker.base.cost.inv_lambda),
+            "manipulability_weight": float(self.tracker.base.cost.w_manip),
             "solves": self.tracker.solves,
         }
 
@@ -480,9 +518,8 @@ class OptimiserService:
             self.pending_move = (self.tracker.nudged(item), None)
             return False
         if isinstance(item, OptimiserConfig):
-            resolve = (item.grid, item.samples, item.max_seeds) != (
+            resolve = self.tracker.cost_changed(item) or (item.grid, item.max_seeds) != (
                 self.tracker.config.grid,
-                self.tracker.config.samples,
                 self.tracker.config.max_seeds,
             )
             self.tracker.reconfigure(item)

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from app.bus.schemas import Branch, JsonCodec, Optimum
+from app.bus.schemas import Branch, CostDefinition, JsonCodec, Optimum
 from app.bus.session import EVENT, declare_alive, declare_publisher, open_session
 from app.grasp import GraspProblem
 from app.optimiser import projected_gradient_descent
@@ -49,8 +49,11 @@ def z_star(problem: GraspProblem) -> np.ndarray:
     return np.asarray(projected_gradient_descent(problem.cost, Z_START).z, dtype=float)
 
 
-def publish_optimum(session: Any, referee: GraspReferee, z: np.ndarray, timeout_s: float = 10.0) -> None:
-    """One feasible optimum at ``z``, as the optimiser publishes it; returns once ``referee`` holds it."""
+def publish_optimum(
+    session: Any, referee: GraspReferee, z: np.ndarray, timeout_s: float = 10.0, cost: CostDefinition | None = None
+) -> None:
+    """One feasible optimum at ``z`` (of the H ``cost`` defines), as the optimiser publishes it; returns once
+    ``referee`` holds it."""
     publisher = declare_publisher(session, referee.ctx.keys.app.optimiser_optimum, JsonCodec(Optimum), qos=EVENT)
     optimum = Optimum(
         stamp=time.time(),
@@ -58,6 +61,7 @@ def publish_optimum(session: Any, referee: GraspReferee, z: np.ndarray, timeout_
         z_star=(float(z[0]), float(z[1])),
         H=0.1,
         branch=Branch(jaw_flipped=False, roll_turns=0),
+        cost=cost,
     )
     deadline = time.monotonic() + timeout_s
     try:
