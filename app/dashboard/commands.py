@@ -8,6 +8,7 @@ page shows; nothing raises into viser's callback threads.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import threading
 import time
@@ -26,10 +27,15 @@ from app.dashboard.errors import DashboardError, PermissionRefused
 from app.dashboard.gains_form import derived, validated_gains
 from app.dashboard.hand import needle_nudge, sim_hand
 from app.dashboard.roles import Role, check_permission
+from app.dashboard.settings_form import settings_requests
+from app.errors import NeedleGuideError
 
-__all__ = ["CommandHandlers", "Outcome", "Publish"]
+__all__ = ["CONFIGURE_ORDER", "CommandHandlers", "Configure", "Outcome", "Publish"]
 
 Publish = Callable[[str, Payload], None]  # (command name, or "hand" for needleguide/sim/hand; payload)
+# (service, values) -> its configuration after the change; raises RemoteError/BusTimeout (app.bus.session)
+Configure = Callable[[str, Mapping[str, float | int]], Mapping[str, object]]
+CONFIGURE_ORDER = ("guidance", "sim", "optimiser")  # the guidance first: it refuses most (caps vs gains)
 _SCENARIO_NAME = re.compile(r"[A-Za-z0-9_\-]{1,64}")
 
 
@@ -51,6 +57,8 @@ class CommandHandlers:
     refused: int = 0
     last_refusal: str | None = None
     last_stitch_request: str | None = None  # request id of the newest run_stitch sent from here
+    configure_service: Configure | None = None  # the config link (None: settings cannot be changed here)
+    settings: dict[str, float] = field(default_factory=dict)  # newest known system settings (settings_form)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def refuse(self, reason: str) -> Outcome:
@@ -126,6 +134,39 @@ class CommandHandlers:
             return Outcome(True, "stitch requested: the grasp service plays it from z*, the scene shows it")
 
         return self._run(role, "run_stitch", body)
+
+    def configure(self, role: Role, changed: Mapping[str, object]) -> Outcome:
+        """Set the changed system settings (:mod:`app.dashboard.settings_form`) on the services that own
+        them, the guidance first; blocks on each service's answer, so call it off viser's event loop. A
+        service's refusal is the outcome's message, with what was applied before it."""
+
+        def body() -> Outcome:
+            requests = settings_requests(changed)
+            if not requests:
+                return Outcome(True, "no setting changed")
+            if self.configure_service is None:
+                raise DashboardError("this dashboard has no configuration link to the services")
+            done: list[str] = []
+            for service in CONFIGURE_ORDER:
+                values = requests.get(service)  # type: ignore[call-overload]
+                if not values:
+                    continue
+                try:
+                    self.configure_service(service, values)
+                except NeedleGuideError as exc:  # refused (RemoteError) or no answer (BusTimeout)
+                    applied = f" (already applied: {'; '.join(done)})" if done else ""
+                    raise DashboardError(f"{service} refused {dict(values)}: {exc}{applied}") from exc
+                done.append(f"{service} " + ", ".join(f"{k} = {v:g}" for k, v in values.items()))
+            caps = {
+                k: float(v) for k, v in requests.get("guidance", {}).items() if k in ("force_cap_N", "torque_cap_Nm")
+            }
+            with self._lock:
+                self.settings.update({name: float(value) for name, value in changed.items()})  # type: ignore[arg-type]
+                if caps:  # the gains form is checked against the caps in force
+                    self.limits = dataclasses.replace(self.limits, **caps)
+            return Outcome(True, "set " + "; ".join(done))
+
+        return self._run(role, "configure", body)
 
     def reset(self, role: Role) -> Outcome:
         def body() -> Outcome:

@@ -20,10 +20,12 @@ from app.dashboard.commands import CommandHandlers, Outcome
 from app.dashboard.errors import DashboardError
 from app.dashboard.gains_form import FIELDS, derived, form_from_gains, validated_gains
 from app.dashboard.roles import PERMISSIONS, Action, Role
+from app.dashboard.settings_form import SETTINGS
 
 __all__ = ["ClientPanel"]
 
-_BUTTONS = frozenset({"accept", "reset", "apply_gains", "let_go", "run_stitch"})
+_BUTTONS = frozenset({"accept", "reset", "apply_gains", "apply_settings", "let_go", "run_stitch"})
+_SETTING = "setting:"  # prefix of the system settings' input names (app.dashboard.settings_form.SETTINGS)
 _DRIVE_HELP = (
     "Drag the **gizmo at the tool**: it is your hand on the simulated master (eq. 18 maps it to the MTM), so "
     "with guidance on you feel, and see, the pull towards z*: the tool settles between your gizmo and the "
@@ -85,6 +87,12 @@ class ClientPanel:
                 self._add(name, gui.add_number(label, form[name], step=0.001, disabled="set_gains" not in allowed))
             self.derived = gui.add_markdown("")
             self._add("apply_gains", gui.add_button("Apply gains", disabled="set_gains" not in allowed))
+        with gui.add_folder("System settings (supervisor)", expand_by_default=False):
+            for name, spec in SETTINGS.items():
+                value = handlers.settings.get(name, spec.lower)
+                disabled = "configure" not in allowed
+                self._add(_SETTING + name, gui.add_number(spec.label, value, step=spec.step, disabled=disabled))
+            self._add("apply_settings", gui.add_button("Apply settings", disabled="configure" not in allowed))
         self._add(
             "scenario",
             gui.add_dropdown(
@@ -109,6 +117,8 @@ class ClientPanel:
     def _action_of(self, name: str) -> Action:
         if name in FIELDS or name == "apply_gains":
             return "set_gains"
+        if name.startswith(_SETTING) or name == "apply_settings":
+            return "configure"
         return {
             "guidance": "guidance_enable",
             "accept": "accept_grasp",
@@ -147,6 +157,11 @@ class ClientPanel:
         if name in FIELDS:
             self._show_preview()
             return
+        if name.startswith(_SETTING):
+            return  # sent with "Apply settings"
+        if name == "apply_settings":
+            self._apply_settings(role)
+            return
         outcome = {
             "guidance": lambda: self.handlers.guidance_enable(role, handle.value),
             "accept": lambda: self.handlers.accept_grasp(role, self._sender_user(event)),
@@ -177,6 +192,32 @@ class ClientPanel:
                 self._revert(name)
         self._show_preview()
         return outcome
+
+    def _apply_settings(self, role: Role) -> None:
+        """Send the changed settings from a thread of its own (each service answers over the bus, up to
+        seconds on a loaded machine: viser's event loop, shared by every viewer, must not wait on that)."""
+        with self._lock:
+            changed = {
+                n: self.inputs[_SETTING + n].value
+                for n in SETTINGS
+                if not _same(self.inputs[_SETTING + n].value, self.committed[_SETTING + n])
+            }
+        if not changed:
+            self._show(Outcome(True, "no setting changed"))
+            return
+        self._show(Outcome(True, f"applying {', '.join(sorted(changed))} ..."))
+
+        def apply() -> None:
+            outcome = self.handlers.configure(role, changed)
+            for n in changed:
+                if outcome.ok:
+                    with self._lock:
+                        self.committed[_SETTING + n] = self.inputs[_SETTING + n].value
+                else:
+                    self._revert(_SETTING + n)
+            self._show(outcome)
+
+        threading.Thread(target=apply, name="dashboard-settings", daemon=True).start()
 
     def _show_preview(self) -> None:
         try:

@@ -11,7 +11,8 @@ connection opens, and is fixed for the life of the connection. The dashboard its
 
 Permissions are data (:data:`PERMISSIONS`): trainee drives (the hand on the simulated master, guidance
 on/off, accept, reset, "Run stitch") and may move the simulated needle; the supervisor also sets gains and changes
-the scenario; the observer sees everything and changes nothing. Moving the needle stands in for the
+the scenario and the system settings (force cap, motion scale, the optimiser's H: ``configure``); the
+observer sees everything and changes nothing. Moving the needle stands in for the
 needle moving in the tissue (the sim plays the tracker); it is given to the trainee too because
 watching z* and the cost map follow the needle is part of the training, and the records compare each
 grasp with the optimum for the needle where it was, so it cannot flatter an attempt.
@@ -47,7 +48,15 @@ USER_HEADER = "X-NeedleGuide-User"  # the front door's user of the token (names 
 _USER = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 
 Action = Literal[
-    "accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch", "set_gains", "set_scenario"
+    "accept_grasp",
+    "configure",
+    "drive",
+    "guidance_enable",
+    "move_needle",
+    "reset",
+    "run_stitch",
+    "set_gains",
+    "set_scenario",
 ]
 
 
@@ -60,7 +69,17 @@ class Role(StrEnum):
 PERMISSIONS: Mapping[Role, frozenset[Action]] = {
     Role.TRAINEE: frozenset({"accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch"}),
     Role.SUPERVISOR: frozenset(
-        {"accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch", "set_gains", "set_scenario"}
+        {
+            "accept_grasp",
+            "configure",
+            "drive",
+            "guidance_enable",
+            "move_needle",
+            "reset",
+            "run_stitch",
+            "set_gains",
+            "set_scenario",
+        }
     ),
     Role.OBSERVER: frozenset(),
 }

@@ -48,6 +48,7 @@ from app.bus.session import (
     declare_latest,
     declare_publisher,
     declare_subscriber,
+    set_config,
 )
 from app.dashboard.commands import CommandHandlers, Outcome
 from app.dashboard.driving import DriveControls
@@ -72,6 +73,7 @@ from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 __all__ = ["DEFAULT_RATE_HZ", "Dashboard", "TickStats", "main"]
 
 DEFAULT_RATE_HZ = 60.0  # scene updates per second (the issue asks for >= 30 with five viewers)
+CONFIG_TIMEOUT_S = 3.0  # a service's answer to a settings change from the panel [s]
 GUIDANCE_SILENT_S = 0.5  # no guidance state for this long: the panel says so and no force is drawn
 HEATMAP_PERIOD_S = 0.2  # the 2-D map is re-encoded as an image at most 5 times a second
 _COMMANDS = ("accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "run_stitch", "scenario")
@@ -148,6 +150,23 @@ class Dashboard:
             dt_s=1.0 / ctx.settings.guidance_rate_hz,
             scenarios=self.scenarios,
             gains=EPISODE_GAINS,
+            configure_service=lambda service, values: (
+                set_config(
+                    ctx.session,
+                    ctx.keys.app,
+                    service,  # type: ignore[arg-type]
+                    values,
+                    timeout_s=CONFIG_TIMEOUT_S,
+                ).values
+            ),
+            settings={
+                "force_cap_N": EPISODE_SAFETY.force_cap_N,
+                "torque_cap_Nm": EPISODE_SAFETY.torque_cap_Nm,
+                "motion_scale": ctx.settings.teleoperation_scale,
+                "samples": float(self.problem.stitch.n_samples),
+                "joint_limit_lambda": float(1.0 / self.problem.cost.inv_lambda),
+                "manipulability_weight": float(self.problem.cost.w_manip),
+            },
         )
         self.server = viser.ViserServer(host="127.0.0.1", port=port, label="NeedleGuide", verbose=False)
         if self.server.get_port() != port:

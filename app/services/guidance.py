@@ -44,6 +44,7 @@ Gains commands are checked by :func:`app.control.validate_gains`; a refused one 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import queue
 import sys
@@ -97,6 +98,19 @@ LOOP_JOIN_TIMEOUT_S = 2.0
 OPTIMUM_MAX_AGE_S = 3.0  # [s] three of the optimiser's 1 s republications missed: its target is no longer trusted
 TIMER_SLACK_PERIODS = 0.5  # [periods] late an MTM state may be before the timer runs a period without it
 STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the check is "older than", strictly)
+# Config the supervisor may set (app.dashboard.settings_form): the caps at most these hard ones, which the
+# dashboard also enforces; a real MTM renders a few newtons, and the guidance is a cue, not a restraint.
+HARD_CAPS = {"force_cap_N": 10.0, "torque_cap_Nm": 0.5}
+SETTABLE = frozenset({"passivity_tank", "teleoperation_scale", *HARD_CAPS})
+
+
+def _bounded(name: str, value: ConfigValue, upper: float) -> float:
+    """A config number in (0, upper], else ValueError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if not 0.0 < value <= upper:
+        raise ValueError(f"{name} must be in (0, {upper:g}], got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -345,10 +359,33 @@ class GuidanceLoop:
         }
 
     def _set_config(self, values: Mapping[str, ConfigValue]) -> dict[str, ConfigValue]:
-        if set(values) != {"passivity_tank"} or not isinstance(values["passivity_tank"], bool):
-            raise ValueError("only passivity_tank (bool) can be set here; gains go through needleguide/command/gains")
-        self.commands.put(("tank", values["passivity_tank"]))
-        return {**self.config_values(), "passivity_tank": values["passivity_tank"]}
+        """Settable: ``passivity_tank`` (bool), ``force_cap_N`` / ``torque_cap_Nm`` (positive, at most the
+        hard caps, and the gains in force must stay valid under them), ``teleoperation_scale`` (0, 1], which
+        must match the arm's (eq. 18 is latched again at the next period). All checked before any applies."""
+        unknown = sorted(set(values) - SETTABLE)
+        if unknown:
+            raise ValueError(f"cannot set {unknown} here; settable: {sorted(SETTABLE)} (gains: command/gains)")
+        if "passivity_tank" in values and not isinstance(values["passivity_tank"], bool):
+            raise ValueError("passivity_tank must be true or false")
+        caps = {k: _bounded(k, values[k], HARD_CAPS[k]) for k in HARD_CAPS if k in values}
+        limits = dataclasses.replace(self.limits, **caps) if caps else None
+        if limits is not None:
+            try:
+                validate_gains(self.law.gains, limits, dt_s=self.period_s)
+            except NeedleGuideError as exc:
+                raise ValueError(f"the gains in force do not fit those caps: {exc}") from exc
+        scale = (
+            _bounded("teleoperation_scale", values["teleoperation_scale"], 1.0)
+            if "teleoperation_scale" in values
+            else None
+        )
+        if "passivity_tank" in values:
+            self.commands.put(("tank", values["passivity_tank"]))
+        if limits is not None:
+            self.commands.put(("limits", limits))
+        if scale is not None:
+            self.commands.put(("scale", scale))
+        return {**self.config_values(), **values}
 
     # ------------------------------------------------------------------ commands (loop thread)
     def _apply_commands(self, now_s: float) -> None:
@@ -365,6 +402,12 @@ class GuidanceLoop:
             elif kind == "tank":
                 self.tank_on = bool(item)
                 self.controller.tank = EnergyTank() if self.tank_on else None
+            elif kind == "limits":
+                self.limits = self.controller.safety.limits = item
+                self.ctx.log.info("caps now %.3g N, %.3g N·m", item.force_cap_N, item.torque_cap_Nm)
+            elif kind == "scale":
+                self.scale, self.mapping = float(item), None  # eq. 18 latched again with the new scale
+                self.ctx.log.info("teleoperation scale now %.3g", self.scale)
             elif isinstance(item, GuidanceEnable):
                 self._on_enable(item.enabled, now_s)
             elif isinstance(item, Reset):

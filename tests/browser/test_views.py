@@ -198,3 +198,22 @@ def test_an_observer_page_cannot_change_a_gain(context: Any, system: RunningSyst
     page.get_by_text("Refused: a observer may not change").first.wait_for()
     assert get_config(system.bus.session, system.bus.keys.app, "guidance").values["stiffness"] == before
     screenshot(page, "view-observer-refused")
+
+
+def test_a_supervisor_sets_the_force_cap_and_the_motion_scale_from_the_page(
+    context: Any, system: RunningSystem
+) -> None:
+    bus = system.bus
+    page = _open_view(context, system, "supervisor")
+    page.get_by_text("System settings (supervisor)").click()
+    for label, value in (("Force cap [N]", "4"), ("Motion scale (PSM/MTM)", "0.25")):
+        field = page.get_by_label(label)
+        field.fill(value)
+        field.press("Enter")
+    page.get_by_role("button", name="Apply settings").click()
+    page.get_by_text(re.compile(r"set guidance .*force_cap_N = 4.*; sim teleoperation_scale = 0.25")).wait_for()
+    screenshot(page, "view-supervisor-settings")
+    guidance = get_config(bus.session, bus.keys.app, "guidance").values
+    sim = get_config(bus.session, bus.keys.app, "sim").values
+    assert guidance["force_cap_N"] == 4.0 and guidance["teleoperation_scale"] == 0.25
+    assert sim["teleoperation_scale"] == 0.25

@@ -100,11 +100,11 @@ def test_a_needle_drag_reoptimises_while_the_scene_keeps_ticking(simulated: tupl
             T[:3, 3] += [0.0002 * k, 0.0, 0.0001 * k]  # 4 mm over 1 s
             _send(client, owner, "needle", T)
             time.sleep(0.05)
+        moved_at = time.time()  # the drag's last pose goes out now: an optimum for it has a later needle stamp
         _send(client, owner, "needle", T, "end")
         wait_until(
             lambda: float(np.linalg.norm(dash._T_world_needle()[:3, 3] - T[:3, 3])) < 1e-6, 10.0, "the needle moved"
         )
-        moved_at = time.time()
         wait_until(
             lambda: any(o.needle_stamp is not None and o.needle_stamp >= moved_at - 0.05 for o in optima.messages()),
             30.0,

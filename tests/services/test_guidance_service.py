@@ -22,6 +22,7 @@ import zenoh
 
 from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, typestore
 from app.bus.counters import MessageCounters
+from app.bus.errors import RemoteError
 from app.bus.keys import AppKeys, RobotKeys
 from app.bus.messages import EmptyMsg, JointStateMsg, OperatingStateMsg, PoseMsg, Stamp
 from app.bus.schemas import (
@@ -42,6 +43,7 @@ from app.bus.session import (
     declare_subscriber,
     get_config,
     open_session,
+    set_config,
     wait_for_queryable,
 )
 from app.control import CartesianImpedance
@@ -231,6 +233,10 @@ class Rig:
 
     def engage(self) -> GuidanceState:
         """Target 10 mm away, MTM stream good, guidance enabled; returns a state with the full capped cue."""
+        return self.engage_at(CAP_N)
+
+    def engage_at(self, cap_N: float) -> GuidanceState:
+        """As :meth:`engage`, with the force cap ``cap_N`` in force."""
         self.player.set("good")
         self.publish_target(TARGET_OFFSET_PSM_M)
         deadline = time.monotonic() + START_TIMEOUT_S
@@ -239,7 +245,7 @@ class Rig:
             self.command(GuidanceEnable(stamp=time.time(), enabled=True), "guidance_enable")
             try:
                 _, state = self.states.wait_for(
-                    lambda s: s.enabled and float(np.linalg.norm(s.wrench[:3])) > CAP_N - 1e-6, 2.0, after=before
+                    lambda s: s.enabled and float(np.linalg.norm(s.wrench[:3])) > cap_N - 1e-6, 2.0, after=before
                 )
                 return state
             except AssertionError:
@@ -455,6 +461,39 @@ def test_an_unstable_gain_is_refused_and_the_gains_stay(rig: Rig) -> None:
     while _config(rig)["stiffness"] != [50.0, 50.0, 50.0, 1.0, 1.0, 1.0] and time.monotonic() < deadline:
         pass
     assert _config(rig)["stiffness"] == [50.0, 50.0, 50.0, 1.0, 1.0, 1.0]
+
+
+def test_the_caps_are_set_on_the_bus_checked_against_the_gains_and_hold(rig: Rig) -> None:
+    softer = Gains(
+        stamp=time.time(), mass=tuple(EPISODE_GAINS.mass), stiffness=(50.0, 50.0, 50.0, 1.0, 1.0, 1.0),
+        damping=tuple(EPISODE_GAINS.damping),
+    )  # fmt: skip
+    rig.command(softer, "gains")  # K_p 50 N/m at the 30 mm working error: 1.5 N of spring
+    deadline = time.monotonic() + EVENT_TIMEOUT_S
+    while _config(rig)["stiffness"] != [50.0, 50.0, 50.0, 1.0, 1.0, 1.0] and time.monotonic() < deadline:
+        pass
+    for bad, reason in (
+        ({"force_cap_N": 1.0}, "do not fit those caps"),
+        ({"force_cap_N": 0.0}, "must be in"),
+        ({"force_cap_N": 11.0}, "must be in"),
+        ({"torque_cap_Nm": "lots"}, "finite number"),
+        ({"teleoperation_scale": 1.5}, "must be in"),
+        ({"max_input_age_s": 1.0}, "cannot set"),
+    ):
+        with pytest.raises(RemoteError, match=reason):
+            set_config(rig.client, APP, "guidance", bad, timeout_s=EVENT_TIMEOUT_S)  # type: ignore[arg-type]
+    assert _config(rig)["force_cap_N"] == CAP_N
+    try:
+        set_config(rig.client, APP, "guidance", {"force_cap_N": 1.5}, timeout_s=EVENT_TIMEOUT_S)
+        assert _config(rig)["force_cap_N"] == 1.5
+        rig.engage_at(1.5)
+        before = len(rig.states)
+        rig.states.wait_for(lambda s: s.seq > 0, after=before + 100)
+        window = [s for _, s in rig.states.items[before:] if s.enabled]
+        assert window and all(np.linalg.norm(s.wrench[:3]) <= 1.5 + 1e-9 for s in window)
+        assert all(s.force_cap_N == 1.5 for s in window)
+    finally:
+        set_config(rig.client, APP, "guidance", {"force_cap_N": CAP_N}, timeout_s=EVENT_TIMEOUT_S)
 
 
 if __name__ == "__main__":  # the robot player process (PlayerProcess)
