@@ -23,7 +23,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from enum import StrEnum
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 from urllib.parse import parse_qs, urlsplit
 
 from app.dashboard.errors import PermissionRefused
@@ -68,19 +68,7 @@ class Role(StrEnum):
 
 PERMISSIONS: Mapping[Role, frozenset[Action]] = {
     Role.TRAINEE: frozenset({"accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch"}),
-    Role.SUPERVISOR: frozenset(
-        {
-            "accept_grasp",
-            "configure",
-            "drive",
-            "guidance_enable",
-            "move_needle",
-            "reset",
-            "run_stitch",
-            "set_gains",
-            "set_scenario",
-        }
-    ),
+    Role.SUPERVISOR: frozenset(get_args(Action)),  # every action there is
     Role.OBSERVER: frozenset(),
 }
 
