@@ -13,7 +13,9 @@ Receiving such a stream is the mirror image: :class:`StreamCodec` reads a payloa
 stream's layout (its length and, outside the stamp and the doubles, its bytes: names, frame id, array
 lengths) in place with numpy, and hands every other payload to the general codec of :mod:`app.bus.cdr`.
 What is accepted or refused, and why, stays the same; only the common case is faster (about 5 µs
-against 25 µs for a 7-joint state here).
+against 25 µs for a 7-joint state here). A wrench stream is frame-checked (:class:`~app.bus.codec.FrameChecked`)
+at no cost on the fast path: its frame id is among the template bytes compared in place, so a payload read
+there carries the stream's frame, and any other frame takes the fallback, which refuses it.
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ from typing import Generic, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from app.bus.cdr import CDR_LE_HEADER, JOINT_STATE, POSE_STAMPED, WRENCH_STAMPED, CdrCodec
-from app.bus.codec import check_size
+from app.bus.cdr import CDR_LE_HEADER, JOINT_STATE, POSE_STAMPED, WRENCH_STAMPED
+from app.bus.codec import Codec, FrameChecked, check_size
 from app.bus.errors import InvalidMessage, MessageRejected
 from app.bus.messages import JointStateMsg, PoseMsg, Stamp, WrenchMsg
 
@@ -142,7 +144,7 @@ class StreamCodec(Generic[M]):
     reasons. ``build(stamp, values)`` makes the message from the doubles (and validates it)."""
 
     stream: CdrStream
-    fallback: CdrCodec[M]
+    fallback: Codec[M]
     build: Callable[[Stamp, np.ndarray], M] = field(repr=False)
 
     @property
@@ -205,14 +207,15 @@ def _trusted(kind: type[M], **fields: object) -> M:
 
 
 def wrench_codec(frame_id: str = "") -> StreamCodec[WrenchMsg]:
-    """``geometry_msgs/msg/WrenchStamped`` as :func:`wrench_stream` lays it out, fast; any other, as WRENCH_STAMPED."""
+    """``geometry_msgs/msg/WrenchStamped`` in ``frame_id`` as :func:`wrench_stream` lays it out, fast; any other
+    layout as WRENCH_STAMPED; a wrench in any other frame is refused (:class:`~app.bus.codec.FrameChecked`)."""
 
     def build(stamp: Stamp, v: np.ndarray) -> WrenchMsg:
         if not np.all(np.isfinite(v)):  # refused by the constructor, with its reason
             return WrenchMsg(stamp=stamp, frame_id=frame_id, force=v[:3], torque=v[3:])
         return _trusted(WrenchMsg, stamp=stamp, frame_id=frame_id, force=v[:3], torque=v[3:])
 
-    return StreamCodec(wrench_stream(frame_id), WRENCH_STAMPED, build)
+    return StreamCodec(wrench_stream(frame_id), FrameChecked(WRENCH_STAMPED, frame_id), build)
 
 
 def _checked(stream: CdrStream, reference: bytes, example: ArrayLike) -> CdrStream:

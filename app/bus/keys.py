@@ -18,11 +18,15 @@ from app.bus.errors import InvalidKeyError
 __all__ = [
     "APP_ROOT",
     "COMMAND_NAMES",
+    "FRAMED_KEY_NAMES",
     "ROBOT_KEY_TABLE",
     "SERVICE_NAMES",
+    "WORLD_FRAME",
     "AppKeys",
     "BusKeys",
     "CommandName",
+    "FrameRule",
+    "FramedKeyName",
     "RobotKey",
     "RobotKeys",
     "ServiceName",
@@ -59,6 +63,12 @@ _CHUNK = re.compile(r"[A-Za-z0-9_\-]+")
 _CHUNK_RULE = "use letters, digits, '_' or '-' (no wildcards, no empty '/'-separated parts)"
 
 ArmRole = Literal["psm", "mtm", "needle"]
+# Which header frame_id a pose or wrench key carries: "base" is the arm's base frame ``<arm>_base`` (the
+# PSM's is centred on its RCM), "tip" the MTM tip frame ``<mtm>_tip`` (the body wrench's axes), "world" the
+# scenario's world frame. Joint states, operating states, commands and Empty carry no frame that means
+# anything (ROS leaves JointState's empty: joint space has no frame), so their frame_id is not checked.
+FrameRule = Literal["base", "tip", "world"]
+WORLD_FRAME = "world"  # the needle tracker's frame: the scenario's world frame
 _Name = TypeVar("_Name", bound=str)
 
 
@@ -78,6 +88,7 @@ class RobotKey:
     role: ArmRole
     suffix: str  # CRTK command path under the arm namespace, e.g. "jaw/measured_js"
     ros_type: str  # e.g. "sensor_msgs/msg/JointState"
+    frame: FrameRule | None = None  # the header frame_id its payloads must carry (None: not checked)
 
 
 _JS = "sensor_msgs/msg/JointState"
@@ -89,25 +100,37 @@ _EMPTY = "std_msgs/msg/Empty"
 
 ROBOT_KEY_TABLE: tuple[RobotKey, ...] = (
     RobotKey("psm_measured_js", "psm", "measured_js", _JS),
-    RobotKey("psm_measured_cp", "psm", "measured_cp", _POSE),
-    RobotKey("psm_servo_cp", "psm", "servo_cp", _POSE),
+    RobotKey("psm_measured_cp", "psm", "measured_cp", _POSE, "base"),
+    RobotKey("psm_servo_cp", "psm", "servo_cp", _POSE, "base"),
     RobotKey("psm_jaw_measured_js", "psm", "jaw/measured_js", _JS),
     RobotKey("psm_jaw_servo_jp", "psm", "jaw/servo_jp", _JS),
     RobotKey("psm_operating_state", "psm", "operating_state", _STATE),
     RobotKey("psm_state_command", "psm", "state_command", _COMMAND),
     RobotKey("mtm_measured_js", "mtm", "measured_js", _JS),
-    RobotKey("mtm_measured_cp", "mtm", "measured_cp", _POSE),
+    RobotKey("mtm_measured_cp", "mtm", "measured_cp", _POSE, "base"),
     RobotKey("mtm_servo_jf", "mtm", "servo_jf", _JS),
-    RobotKey("mtm_body_servo_cf", "mtm", "body/servo_cf", _WRENCH),
-    RobotKey("mtm_body_measured_cf", "mtm", "body/measured_cf", _WRENCH),
+    RobotKey("mtm_body_servo_cf", "mtm", "body/servo_cf", _WRENCH, "tip"),
+    RobotKey("mtm_body_measured_cf", "mtm", "body/measured_cf", _WRENCH, "tip"),
     RobotKey("mtm_gripper_measured_js", "mtm", "gripper/measured_js", _JS),
     RobotKey("mtm_operating_state", "mtm", "operating_state", _STATE),
     RobotKey("mtm_hold", "mtm", "hold", _EMPTY),
     RobotKey("mtm_free", "mtm", "free", _EMPTY),
     RobotKey("mtm_state_command", "mtm", "state_command", _COMMAND),
-    RobotKey("needle_measured_cp", "needle", "measured_cp", _POSE),
+    RobotKey("needle_measured_cp", "needle", "measured_cp", _POSE, "world"),
 )
 _BY_NAME = {entry.name: entry for entry in ROBOT_KEY_TABLE}
+FramedKeyName = Literal[
+    "psm_measured_cp", "psm_servo_cp", "mtm_measured_cp", "mtm_body_servo_cf", "mtm_body_measured_cf",
+    "needle_measured_cp",
+]  # fmt: skip
+FRAMED_KEY_NAMES: tuple[FramedKeyName, ...] = (
+    "psm_measured_cp",
+    "psm_servo_cp",
+    "mtm_measured_cp",
+    "mtm_body_servo_cf",
+    "mtm_body_measured_cf",
+    "needle_measured_cp",
+)
 
 
 class _ArmKey:
@@ -131,19 +154,25 @@ class RobotKeys:
     """CRTK keys of one PSM, one MTM and the tracked needle, behind the bridge namespace ``prefix``.
 
     ``prefix`` is the bridge namespace without its leading ``/`` ('' for none, 'dvrk' for ``/dvrk``);
-    ``psm``/``mtm`` are the dVRK arm names (``PSM1``…``PSM3``, ``MTML``/``MTMR``).
+    ``psm``/``mtm`` are the dVRK arm names (``PSM1``…``PSM3``, ``MTML``/``MTMR``). ``frames`` overrides,
+    by table name, the frame_id a pose or wrench key must carry (:meth:`frame_of`); ``()`` keeps the rules.
     """
 
     prefix: str = ""
     psm: str = "PSM1"
     mtm: str = "MTMR"
     needle: str = "needle"
+    frames: tuple[tuple[FramedKeyName, str], ...] = ()
 
     def __post_init__(self) -> None:
         _check_path("bridge prefix", self.prefix, allow_empty=True)
         for what, value in (("PSM name", self.psm), ("MTM name", self.mtm), ("needle name", self.needle)):
             if not _CHUNK.fullmatch(value):
                 raise InvalidKeyError(what, value, _CHUNK_RULE + " and a single part")
+        for name, frame_id in self.frames:
+            _member("framed robot key", name, FRAMED_KEY_NAMES)
+            if not isinstance(frame_id, str):
+                raise InvalidKeyError(f"frame_id of {name}", repr(frame_id), "a string (may be empty)")
 
     @classmethod
     def from_namespace(cls, namespace: str, *, psm: str = "PSM1", mtm: str = "MTMR") -> RobotKeys:
@@ -164,6 +193,22 @@ class RobotKeys:
     def all(self) -> dict[str, str]:
         """Every robot key by table name, e.g. ``{"psm_measured_js": "PSM1/measured_js", ...}``."""
         return {entry.name: self.key_of(entry) for entry in ROBOT_KEY_TABLE}
+
+    def frame_of(self, name: FramedKeyName) -> str:
+        """The header frame_id a payload on the key ``name`` must carry: the override in ``frames`` if any,
+        else by the table's rule ``PSM1_base``, ``MTMR_base``, ``MTMR_tip`` or ``world`` (what the simulator
+        publishes and, for ``measured_cp``, what a dVRK 2.x publishes without a console base frame)."""
+        for overridden, frame_id in self.frames:
+            if overridden == name:
+                return frame_id
+        entry = _BY_NAME[_member("framed robot key", name, FRAMED_KEY_NAMES)]
+        if entry.frame == "world":
+            return WORLD_FRAME
+        return f"{self.arm(entry.role)}_{entry.frame}"
+
+    def frames_all(self) -> dict[FramedKeyName, str]:
+        """The frame_id every pose and wrench key must carry, by table name."""
+        return {name: self.frame_of(name) for name in FRAMED_KEY_NAMES}
 
     psm_measured_js = _ArmKey()
     psm_measured_cp = _ArmKey()

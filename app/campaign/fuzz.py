@@ -1,12 +1,14 @@
 """Property-based fuzzing (hypothesis) of every message decoder and every description/config loader.
 
 For each target a valid input is mutated: truncated, oversized, random bytes, a field of the wrong type,
-NaN or infinity, out of range, dropped or unknown fields, a rotation that is not one (wrong frame), a valid
-message of another type. The contract: the target returns a valid value or raises its typed error
-(:class:`~app.bus.errors.MessageRejected` for decoders, :class:`~app.models.registry.DescriptionError` for
+NaN or infinity, out of range, dropped or unknown fields, a rotation that is not one, a valid message of
+another type; and, for every pose and wrench key, a valid message in another header frame than the key's
+(:meth:`~app.bus.keys.RobotKeys.frame_of`), decoded as its subscribers decode it (frame-checked). The
+contract: the target returns a valid value or raises its typed error (:class:`~app.bus.errors.MessageRejected`
+for decoders, :class:`~app.models.registry.DescriptionError` for
 description files, pydantic's ``ValidationError`` for settings, ``ValueError`` for the optimiser's
-config); anything else is a crash, reported with its type. A decoded message must be finite, and a refused
-load must leave the registry's cached descriptions as they were (no partial state).
+config); anything else is a crash, reported with its type. A decoded message must be finite (and in its key's
+frame), and a refused load must leave the registry's cached descriptions as they were (no partial state).
 
 Extends ``tests/bus/test_fuzz.py`` (random and corrupted bytes on a few codecs) to every codec and schema,
 structured mutations, and the loaders. Needs the ``dev`` extra (hypothesis).
@@ -178,6 +180,36 @@ def _json_samples() -> dict[str, tuple[Any, dict[str, Any]]]:
     return out
 
 
+def _framed_samples() -> dict[str, tuple[Any, Any, Any]]:
+    """Per pose/wrench key (table name): (the codec its subscribers use, its general codec, a valid message)."""
+    from app.bus import cdr
+    from app.bus.cdr_stream import wrench_codec
+    from app.bus.codec import FrameChecked
+    from app.bus.keys import RobotKeys
+    from app.bus.messages import PoseMsg, Stamp, WrenchMsg
+
+    stamp = Stamp(1_797_000_000, 5)
+    out: dict[str, tuple[Any, Any, Any]] = {}
+    for name, frame in RobotKeys().frames_all().items():
+        if name.endswith("_cp"):
+            pose = PoseMsg(stamp, frame, np.array([0.1, 0.2, 0.3]), np.array([0, 0, 0, 1.0]))
+            out[name] = (FrameChecked(cdr.POSE_STAMPED, frame), cdr.POSE_STAMPED, pose)
+        else:  # the guidance reads measured_cf with the fast decoder; the simulator servo_cf with the general one
+            fast = name == "mtm_body_measured_cf"
+            codec = wrench_codec(frame) if fast else FrameChecked(cdr.WRENCH_STAMPED, frame)
+            out[name] = (codec, cdr.WRENCH_STAMPED, WrenchMsg.from_vector(np.ones(6), stamp=stamp, frame_id=frame))
+    return out
+
+
+def _wrong_frame(draw: Callable[[Any], Any], frame: str) -> str:
+    """A frame id that is not ``frame``: near misses (empty, ROS's leading '/', case, another arm's) or any text."""
+    from hypothesis import strategies as st
+
+    near = ("", "/" + frame, frame.lower(), frame.upper(), frame + " ", "world", "PSM2_base", "MTML_tip", frame[:-1])
+    text = st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=24)
+    return str(draw(st.sampled_from(near) | text.filter(lambda t: t != frame)))
+
+
 def decoder_targets() -> dict[str, Callable[[Callable[[Any], Any]], FuzzOutcome]]:
     """Every decoder: a name -> a function that draws one mutated input, decodes it and says what happened."""
     from hypothesis import strategies as st
@@ -200,6 +232,9 @@ def decoder_targets() -> dict[str, Callable[[Callable[[Any], Any]], FuzzOutcome]
             )
         except Exception as exc:
             return FuzzOutcome("crash", f"{type(exc).__name__}: {exc}"[:200])
+        expected = getattr(codec, "frame_id", getattr(getattr(codec, "fallback", None), "frame_id", None))
+        if expected is not None and message.frame_id != expected:
+            return FuzzOutcome("crash", f"accepted a message in frame {message.frame_id!r}, not {expected!r}")
         for value in getattr(message, "__dataclass_fields__", {}):
             arr = getattr(message, value)
             if isinstance(arr, np.ndarray) and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
@@ -228,6 +263,26 @@ def decoder_targets() -> dict[str, Callable[[Callable[[Any], Any]], FuzzOutcome]
             return decode(codec, bytes(payload))
 
         targets[f"cdr/{name}"] = cdr_case
+
+    for name, (codec, general, valid_message) in _framed_samples().items():
+
+        def framed_case(
+            draw: Callable[[Any], Any], codec: Any = codec, general: Any = general, message: Any = valid_message
+        ) -> FuzzOutcome:
+            import dataclasses
+
+            kind = draw(st.sampled_from(("wrong_frame", "wrong_frame", "right_frame", "flipped")))
+            frame = message.frame_id if kind != "wrong_frame" else _wrong_frame(draw, message.frame_id)
+            payload = bytearray(general.encode(dataclasses.replace(message, frame_id=frame)))
+            if kind == "flipped":
+                for _ in range(draw(st.integers(1, 4))):
+                    payload[draw(st.integers(0, len(payload) - 1))] = draw(st.integers(0, 255))
+            outcome = decode(codec, bytes(payload))
+            if kind == "right_frame" and outcome.kind != "accepted":
+                return FuzzOutcome("crash", f"refused a valid message in its key's frame {frame!r}")
+            return outcome
+
+        targets[f"cdr/{name} (frame-checked)"] = framed_case
 
     for name, (codec, sample) in jsons.items():
 

@@ -27,6 +27,7 @@ import numpy as np
 import viser
 
 from app.bus.cdr import JOINT_STATE, POSE_STAMPED
+from app.bus.codec import FrameChecked
 from app.bus.messages import JointStateMsg, PoseMsg
 from app.bus.schemas import (
     Costmap,
@@ -110,7 +111,10 @@ class Dashboard:
             ctx.session, robot.psm_jaw_measured_js, JOINT_STATE, counters=c
         )
         self.needle_cp: Latest[PoseMsg] = declare_latest(
-            ctx.session, robot.needle_measured_cp, POSE_STAMPED, counters=c
+            ctx.session,
+            robot.needle_measured_cp,
+            FrameChecked(POSE_STAMPED, robot.frame_of("needle_measured_cp")),
+            counters=c,
         )
         self.optimum: Latest[Optimum] = declare_latest(
             ctx.session, app.optimiser_optimum, JsonCodec(Optimum), counters=c
@@ -197,7 +201,12 @@ class Dashboard:
             self.handlers,
             role_for=self._role_for,
             notify=self._notify,
-            subscribe_mtm=lambda: declare_latest(ctx.session, robot.mtm_measured_cp, POSE_STAMPED, counters=c),
+            subscribe_mtm=lambda: declare_latest(
+                ctx.session,
+                robot.mtm_measured_cp,
+                FrameChecked(POSE_STAMPED, robot.frame_of("mtm_measured_cp")),
+                counters=c,
+            ),
             scale=ctx.settings.teleoperation_scale,
             T_world_psmbase=self.problem.stitch.T_world_base,
             T_world_needle_start=self.problem.stitch.T_world_needle(0.0),

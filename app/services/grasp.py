@@ -31,6 +31,7 @@ from typing import Literal, TypeVar
 import numpy as np
 
 from app.bus.cdr import JOINT_STATE, POSE_STAMPED
+from app.bus.codec import FrameChecked
 from app.bus.messages import JointStateMsg, PoseMsg
 from app.bus.schemas import (
     AcceptGrasp,
@@ -77,9 +78,12 @@ class GraspReferee:
         self.problem = problem
         self._scored: tuple[tuple[int, float, float], GraspProblem] | None = None  # see scoring_problem()
         robot, app = ctx.keys.robot, ctx.keys.app
-        self._psm_cp = declare_latest(ctx.session, robot.psm_measured_cp, POSE_STAMPED, counters=ctx.counters)
+        psm_cp, needle = (
+            FrameChecked(POSE_STAMPED, robot.frame_of(n)) for n in ("psm_measured_cp", "needle_measured_cp")
+        )
+        self._psm_cp = declare_latest(ctx.session, robot.psm_measured_cp, psm_cp, counters=ctx.counters)
         self._psm_js = declare_latest(ctx.session, robot.psm_measured_js, JOINT_STATE, counters=ctx.counters)
-        self._needle = declare_latest(ctx.session, robot.needle_measured_cp, POSE_STAMPED, counters=ctx.counters)
+        self._needle = declare_latest(ctx.session, robot.needle_measured_cp, needle, counters=ctx.counters)
         self._optimum = declare_latest(ctx.session, app.optimiser_optimum, JsonCodec(Optimum), counters=ctx.counters)
         self._taken = declare_publisher(ctx.session, app.grasp_taken, JsonCodec(GraspTaken), qos=EVENT)
         self._outcome = declare_publisher(ctx.session, app.stitch_outcome, JsonCodec(StitchOutcome), qos=EVENT)

@@ -58,6 +58,7 @@ import numpy as np
 
 from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, WRENCH_STAMPED
 from app.bus.cdr_stream import joint_state_codec, joint_state_stream, wrench_codec, wrench_stream
+from app.bus.codec import FrameChecked
 from app.bus.messages import EmptyMsg, JointStateMsg, OperatingStateMsg, PoseMsg, Stamp, WrenchMsg
 from app.bus.schemas import (
     CommandCodec,
@@ -201,7 +202,7 @@ class GuidanceLoop:
         # The 1 kHz inputs as the simulated dVRK lays them out decode in place; any other layout (a real
         # dVRK's names or frame ids) takes the general decoder: the same messages are accepted either way.
         self.mtm_js_codec = joint_state_codec(self.joint_names)
-        self.mtm_cf_codec = wrench_codec(f"{robot.mtm}_tip")
+        self.mtm_cf_codec = wrench_codec(robot.frame_of("mtm_body_measured_cf"))
         self.mtm_js: Latest[JointStateMsg] = Latest(self.watchdog.monitor(robot.mtm_measured_js))
         self.psm_cp: Latest[PoseMsg] = Latest(self.watchdog.monitor(robot.psm_measured_cp))
         self.mtm_cf: Latest[WrenchMsg] = Latest()
@@ -216,7 +217,7 @@ class GuidanceLoop:
             self.servo_stream = joint_state_stream(self.joint_names, position=False, velocity=False, effort=True)
         else:
             self.servo_pub = declare_publisher(ctx.session, robot.mtm_body_servo_cf, WRENCH_STAMPED, qos=SERVO)
-            self.servo_stream = wrench_stream()
+            self.servo_stream = wrench_stream(robot.frame_of("mtm_body_servo_cf"))
         self.hold_pub = declare_publisher(ctx.session, robot.mtm_hold, EMPTY, qos=SAFETY)
         self.free_pub = declare_publisher(ctx.session, robot.mtm_free, EMPTY, qos=SAFETY)
         self.state_pub = declare_publisher(ctx.session, app.guidance_state, JsonCodec(GuidanceState), qos=STATE)
@@ -255,7 +256,11 @@ class GuidanceLoop:
                 direct=True,
             ),
             declare_subscriber(
-                ctx.session, robot.psm_measured_cp, POSE_STAMPED, self.psm_cp.update, counters=ctx.counters
+                ctx.session,
+                robot.psm_measured_cp,
+                FrameChecked(POSE_STAMPED, robot.frame_of("psm_measured_cp")),
+                self.psm_cp.update,
+                counters=ctx.counters,
             ),
             declare_subscriber(
                 ctx.session,

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.bus.cdr import POSE_STAMPED
+from app.bus.codec import FrameChecked
 from app.bus.messages import PoseMsg
 from app.bus.schemas import (
     MAX_OPTIMUM_HISTORY,
@@ -406,7 +407,7 @@ class OptimiserService:
         needle = declare_subscriber(
             ctx.session,
             ctx.keys.robot.needle_measured_cp,
-            POSE_STAMPED,
+            FrameChecked(POSE_STAMPED, ctx.keys.robot.frame_of("needle_measured_cp")),
             lambda r: self.inbox.needle(r.message, r.arrival_s),
             counters=ctx.counters,
         )

@@ -14,11 +14,19 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, check_endpoints
 from app.bus.errors import SessionError
-from app.bus.keys import AppKeys, BusKeys, RobotKeys
+from app.bus.keys import FRAMED_KEY_NAMES, AppKeys, BusKeys, FramedKeyName, RobotKeys
 
-__all__ = ["DEFAULT_ROUTER", "Settings"]
+__all__ = ["DEFAULT_ROUTER", "DVRK_FRAMES", "Settings"]
 
 DEFAULT_ROUTER = DEFAULT_ROUTER_ENDPOINT
+
+# Where a real dVRK 2.x differs from RobotKeys.frame_of's rules (what the simulator publishes). Its
+# measured_cp carries ReferenceFrame "<arm>_base" (sawIntuitiveResearchKit mtsIntuitiveResearchKitArm.cpp),
+# as the rules expect; but the arm never names the reference frame of body/measured_cf, and cisst-ros copies
+# ReferenceFrame into header.frame_id, so that wrench arrives with an empty frame_id: accepted there, in the
+# dvrk profile only. (A console that sets a base frame makes measured_cp arrive in that frame, e.g. "Cart";
+# the services compute in the arm's base frame, so those poses are refused, not reinterpreted.)
+DVRK_FRAMES: dict[str, str] = {"mtm_body_measured_cf": ""}
 
 
 class Settings(BaseSettings):
@@ -63,6 +71,12 @@ class Settings(BaseSettings):
     zenoh_config: str | None = Field(
         default=None, description="JSON5 base config (TLS, credentials), e.g. docker/zenoh/client.json5"
     )
+    frames: dict[str, str] = Field(
+        default_factory=dict,
+        description="header frame_id a robot key must carry, by RobotKeys table name (e.g. "
+        '{"psm_measured_cp": "PSM1_base"}), where the robot differs from the defaults (app.bus.keys '
+        "RobotKeys.frame_of; the dvrk profile adds DVRK_FRAMES)",
+    )
     dashboard_port: int = Field(
         default=8080, ge=1, le=65535, description="port of the 3D dashboard (viser) on 127.0.0.1 the front door proxies"
     )
@@ -76,5 +90,19 @@ class Settings(BaseSettings):
             raise ValueError(str(exc)) from exc
         return endpoint
 
+    @field_validator("frames")
+    @classmethod
+    def _framed_keys(cls, frames: dict[str, str]) -> dict[str, str]:
+        unknown = sorted(set(frames) - set(FRAMED_KEY_NAMES))
+        if unknown:
+            raise ValueError(f"frames names unknown robot keys {unknown}; one of {', '.join(FRAMED_KEY_NAMES)}")
+        return frames
+
+    def robot_frames(self) -> tuple[tuple[FramedKeyName, str], ...]:
+        """The frame overrides of this profile: DVRK_FRAMES for a real dVRK, then ``frames``."""
+        chosen = {**(DVRK_FRAMES if self.profile == "dvrk" else {}), **self.frames}
+        return tuple((name, chosen[name]) for name in FRAMED_KEY_NAMES if name in chosen)
+
     def bus_keys(self) -> BusKeys:
-        return BusKeys(RobotKeys(prefix=self.robot_prefix, psm=self.psm, mtm=self.mtm), AppKeys())
+        robot = RobotKeys(prefix=self.robot_prefix, psm=self.psm, mtm=self.mtm, frames=self.robot_frames())
+        return BusKeys(robot, AppKeys())

@@ -39,7 +39,7 @@ import pinocchio as pin
 
 from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, STATE_COMMAND, WRENCH_STAMPED
 from app.bus.cdr_stream import joint_state_codec, joint_state_stream, pose_stream, wrench_stream
-from app.bus.codec import Codec
+from app.bus.codec import Codec, FrameChecked
 from app.bus.errors import MessageRejected
 from app.bus.messages import JointStateMsg, OperatingState, OperatingStateMsg, PoseMsg, Stamp, StringStampedMsg
 from app.bus.schemas import COMMAND_MAX_BYTES, ConfigValue, JsonCodec, NeedleNudge, Reset, Scenario, SimHand
@@ -280,11 +280,14 @@ class SimService:
         servo_jf = Checked(efforts, SERVO_JF.check)
         self._subscribe(robot.mtm_servo_jf, servo_jf, lambda m: core().command_efforts(_fresh(m).effort))
         self._subscribe(
-            robot.mtm_body_servo_cf, WRENCH_STAMPED, lambda m: core().command_body_wrench(_fresh(m).as_vector())
+            robot.mtm_body_servo_cf,
+            FrameChecked(WRENCH_STAMPED, robot.frame_of("mtm_body_servo_cf")),
+            lambda m: core().command_body_wrench(_fresh(m).as_vector()),
         )
         self._subscribe(robot.mtm_hold, EMPTY, lambda _: core().hold())
         self._subscribe(robot.mtm_free, EMPTY, lambda _: core().free())
-        self._subscribe(robot.psm_servo_cp, POSE_STAMPED, lambda m: core().servo_cp(m.to_transform()))
+        servo_cp = FrameChecked(POSE_STAMPED, robot.frame_of("psm_servo_cp"))
+        self._subscribe(robot.psm_servo_cp, servo_cp, lambda m: core().servo_cp(m.to_transform()))
         self._subscribe(robot.psm_jaw_servo_jp, JAW_SERVO_JP, lambda m: core().servo_jaw(float(m.position[0])))
         self._subscribe(robot.mtm_state_command, STATE_COMMAND, lambda m: self._state_command("mtm", m))
         self._subscribe(robot.psm_state_command, STATE_COMMAND, lambda m: self._state_command("psm", m))

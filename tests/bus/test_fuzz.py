@@ -9,9 +9,12 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from app.bus.cdr import JOINT_STATE, POSE_STAMPED
+from app.bus.cdr import JOINT_STATE, POSE_STAMPED, WRENCH_STAMPED
+from app.bus.cdr_stream import wrench_codec, wrench_stream
+from app.bus.codec import FrameChecked
 from app.bus.errors import MessageRejected
-from app.bus.messages import ROTATION_TOLERANCE, JointStateMsg, PoseMsg, Stamp
+from app.bus.keys import RobotKeys
+from app.bus.messages import ROTATION_TOLERANCE, JointStateMsg, PoseMsg, Stamp, WrenchMsg
 from app.bus.schemas import CommandCodec, GuidanceState, JsonCodec
 from tests.bus.test_cdr import CASES, ref_bytes
 
@@ -94,3 +97,44 @@ def test_pose_transform_round_trip(q: list[float]) -> None:
     again = PoseMsg.from_transform(pose.to_transform(), stamp=Stamp())
     np.testing.assert_allclose(again.to_transform(), pose.to_transform(), atol=ROTATION_TOLERANCE)
     assert POSE_STAMPED.decode(POSE_STAMPED.encode(pose), key="k").quaternion_xyzw.tolist() == unit.tolist()
+
+
+FRAMES = RobotKeys().frames_all()
+POSE = np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.0])
+# (codec as the key's subscribers decode it, expected frame, payload in a given frame); the fast wrench decoder
+# gets payloads of its stream's layout, so a frame of the template's length is compared in place.
+FRAMED: list[tuple[Any, str, Any]] = [
+    (
+        FrameChecked(POSE_STAMPED, FRAMES["psm_measured_cp"]),
+        FRAMES["psm_measured_cp"],
+        lambda f: POSE_STAMPED.encode(PoseMsg(Stamp(1, 2), f, POSE[:3], POSE[3:])),
+    ),
+    (
+        FrameChecked(POSE_STAMPED, FRAMES["needle_measured_cp"]),
+        FRAMES["needle_measured_cp"],
+        lambda f: POSE_STAMPED.encode(PoseMsg(Stamp(1, 2), f, POSE[:3], POSE[3:])),
+    ),
+    (
+        FrameChecked(WRENCH_STAMPED, FRAMES["mtm_body_servo_cf"]),
+        FRAMES["mtm_body_servo_cf"],
+        lambda f: WRENCH_STAMPED.encode(WrenchMsg.from_vector(np.ones(6), stamp=Stamp(1, 2), frame_id=f)),
+    ),
+    (
+        wrench_codec(FRAMES["mtm_body_measured_cf"]),
+        FRAMES["mtm_body_measured_cf"],
+        lambda f: wrench_stream(f).encode(Stamp(1, 2), np.ones(6)),
+    ),
+]
+frame_text = st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=24)
+
+
+@FUZZ
+@given(index=st.integers(0, len(FRAMED) - 1), data=st.data())
+def test_a_pose_or_wrench_is_accepted_in_its_keys_frame_only(index: int, data: st.DataObject) -> None:
+    codec, expected, payload_in = FRAMED[index]
+    near = ("", expected, "/" + expected, expected.lower(), expected.upper(), expected[:-1] + "X", "world", "PSM2_base")
+    frame_id = data.draw(st.sampled_from(near) | frame_text)
+    decoded = decode_or_reject(codec, payload_in(frame_id), "k")
+    assert (decoded is not None) == (frame_id == expected), frame_id
+    if decoded is not None:
+        assert decoded.frame_id == expected

@@ -49,24 +49,24 @@ class FakeBridge:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def _header(self) -> object:
+    def _header(self, frame_id: str) -> object:
         t = time.time_ns()
         Time = self.store.types["builtin_interfaces/msg/Time"]
         Header = self.store.types["std_msgs/msg/Header"]
-        return Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="")
+        return Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id=frame_id)
 
-    def _put(self, key: str, typename: str, **fields: object) -> None:
-        msg = self.store.types[typename](header=self._header(), **fields)
+    def _put(self, key: str, typename: str, frame_id: str = "", **fields: object) -> None:
+        msg = self.store.types[typename](header=self._header(frame_id), **fields)
         self.session.put(f"{PREFIX}/{key}", bytes(self.store.serialize_cdr(msg, typename)))
 
-    def _pose(self, key: str, T: np.ndarray) -> None:
+    def _pose(self, key: str, T: np.ndarray, frame_id: str) -> None:
         t = self.store.types
         q = quaternion_xyzw_from_matrix(T[:3, :3])
         pose = t["geometry_msgs/msg/Pose"](
             position=t["geometry_msgs/msg/Point"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
             orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
         )
-        self._put(key, "geometry_msgs/msg/PoseStamped", pose=pose)
+        self._put(key, "geometry_msgs/msg/PoseStamped", frame_id, pose=pose)
 
     def _joints(self, key: str, names: list[str], q: np.ndarray) -> None:
         zeros = np.zeros(len(names))
@@ -77,8 +77,8 @@ class FakeBridge:
         while not self._stop.wait(0.01):  # 100 Hz, the dVRK's default ROS rate
             self._joints("MTMR/measured_js", self.mtm_names, Q_MTM)
             self._joints("PSM1/measured_js", list(self.problem.kin.names), self.q_psm)
-            self._pose("PSM1/measured_cp", self.T_psm)
-            self._pose("needle/measured_cp", self.T_world_needle)
+            self._pose("PSM1/measured_cp", self.T_psm, "PSM1_base")  # the dVRK's ReferenceFrame, "<arm>_base"
+            self._pose("needle/measured_cp", self.T_world_needle, "world")
             if k % 10 == 0:
                 for arm, state in (("MTMR", self.mtm_state), ("PSM1", "ENABLED")):
                     self._put(f"{arm}/operating_state", "crtk_msgs/msg/OperatingState",

@@ -98,7 +98,9 @@ class RobotPlayer:
         self.names = names
         self.payloads = {"good": _joint_state_payload(Q_MTM, names), "nan": _nan_joint_state_payload(names)}
         self.mode = "good"  # good | nan | stop
-        self.psm_cp = POSE_STAMPED.encode(PoseMsg.from_transform(T_PSM, stamp=Stamp.now()))
+        self.psm_cp = POSE_STAMPED.encode(
+            PoseMsg.from_transform(T_PSM, stamp=Stamp.now(), frame_id=ROBOT.frame_of("psm_measured_cp"))
+        )
         self.psm_js = _joint_state_payload(np.zeros(6), tuple(f"j{i}" for i in range(6)))
         self.ready = OPERATING_STATE.encode(OperatingStateMsg(state="ENABLED", is_homed=True))
         self.pubs: dict[str, Any] = {
