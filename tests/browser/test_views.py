@@ -121,7 +121,9 @@ def test_no_token_no_page(context: Any, system: RunningSystem) -> None:
     screenshot(page, "no-token")
 
 
-def test_trainee_view_loads_through_the_front_door_with_the_cost_map(context: Any, system: RunningSystem) -> None:
+def test_trainee_view_loads_through_the_front_door_with_the_needle_and_the_cost_map(
+    context: Any, system: RunningSystem
+) -> None:
     page = _open_view(context, system, "trainee")
     page.get_by_role("button", name="Accept grasp").wait_for()
     # The page runs under the front door's Content-Security-Policy without a refusal or an uncaught error,
@@ -134,6 +136,13 @@ def test_trainee_view_loads_through_the_front_door_with_the_cost_map(context: An
     page.get_by_role("button", name="Run stitch").click()
     page.get_by_text(STITCH_PLAYED).wait_for()
     screenshot(page, "view-trainee-stitch-played")
+    # The needle is in the browser's own 3D scene: viser's scene tree (behind the panel's settings icon)
+    # lists it, with its tube, the cost band drawn on it and the ghost grippers.
+    page.locator("svg[class*='tabler-icon-adjustments']").first.click()
+    page.get_by_text("/needle", exact=True).click()
+    for child in ("/tube", "/costband", "/ghost"):
+        page.get_by_text(child, exact=True).wait_for()
+    screenshot(page, "view-trainee-scene-tree")
     assert page.get_by_role("button", name="Accept grasp").is_enabled()
     # The heat map image of the cost map is in the panel.
     heat_map = page.get_by_role("img").filter(has_not_text="")
