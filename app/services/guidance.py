@@ -200,7 +200,8 @@ class GuidanceLoop:
         # without one for (1 + TIMER_SLACK_PERIODS) periods, or when a stream turns stale, the timer runs it.
         self._mtm_arrived = threading.Event()
         # The 1 kHz inputs as the simulated dVRK lays them out decode in place; any other layout (a real
-        # dVRK's names or frame ids) takes the general decoder: the same messages are accepted either way.
+        # dVRK's joint names) takes the general decoder, which accepts the same messages; a wrench in
+        # another frame than the key's (RobotKeys.frame_of) is refused by both.
         self.mtm_js_codec = joint_state_codec(self.joint_names)
         self.mtm_cf_codec = wrench_codec(robot.frame_of("mtm_body_measured_cf"))
         self.mtm_js: Latest[JointStateMsg] = Latest(self.watchdog.monitor(robot.mtm_measured_js))

@@ -153,12 +153,17 @@ class StateStreams:
 
     def __init__(self, ctx: ServiceContext, mtm_joints: Sequence[str], psm_joints: Sequence[str]) -> None:
         robot = ctx.keys.robot
-        self.frames = {"mtm": f"{robot.mtm}_base", "psm": f"{robot.psm}_base", "tip": f"{robot.mtm}_tip"}
+        self.frames = {  # the frames the services check (app.bus.keys.RobotKeys.frame_of)
+            "mtm": robot.frame_of("mtm_measured_cp"),
+            "psm": robot.frame_of("psm_measured_cp"),
+            "tip": robot.frame_of("mtm_body_measured_cf"),
+            "needle": robot.frame_of("needle_measured_cp"),
+        }
         self.mtm_js = joint_state_stream(mtm_joints)
         self.psm_js = joint_state_stream(psm_joints, effort=False)
         self.one_joint = {n: joint_state_stream([n], velocity=False, effort=False) for n in ("gripper", "jaw")}
         self.mtm_cp, self.psm_cp = pose_stream(self.frames["mtm"]), pose_stream(self.frames["psm"])
-        self.needle_cp, self.wrench = pose_stream("world"), wrench_stream(self.frames["tip"])
+        self.needle_cp, self.wrench = pose_stream(self.frames["needle"]), wrench_stream(self.frames["tip"])
         declare = _declarer(ctx)
         self.pub = {
             "mtm_js": declare(robot.mtm_measured_js, JOINT_STATE),
