@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from app.bus.errors import BusTimeout
-from app.bus.schemas import GuidanceState
+from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec, Reset
 from app.campaign.analysis import TripFigures, force_N, is_zero_cue, seq_gaps, trip_after
 from app.campaign.probe import Stream
 from app.campaign.results import ItemResult
@@ -585,6 +585,34 @@ def optimiser_faults(options: RigOptions | None = None, *, log_dir: Path | None 
 # ---------------------------------------------------------------------------------------------- fault 6
 
 
+def _tool_off_the_needle(rig: Rig, min_distance_m: float = 0.01) -> None:
+    import numpy as np
+
+    from app.bus.cdr import POSE_STAMPED
+
+    app = rig.system.keys.app
+    optimum = rig.optimum()
+    assert optimum.T_psmbase_tip is not None
+    star = np.asarray(optimum.T_psmbase_tip.position_m)
+    with rig.system.expect(app.guidance_state, JsonCodec(GuidanceState), lambda m: not m.enabled) as off:
+        rig.system.command_until(
+            app.command("guidance_enable"),
+            JsonCodec(GuidanceEnable),
+            lambda: GuidanceEnable(stamp=time.time(), enabled=False),
+            off,
+            timeout_s=EVENT_TIMEOUT_S,
+        )
+    far = rig.system.expect(
+        rig.system.keys.robot.psm_measured_cp,
+        POSE_STAMPED,
+        lambda m: float(np.linalg.norm(m.to_transform()[:3, 3] - star)) > min_distance_m,
+    )
+    with far:
+        rig.system.command_until(
+            app.command("reset"), JsonCodec(Reset), lambda: Reset(stamp=time.time()), far, timeout_s=EVENT_TIMEOUT_S
+        )
+
+
 def api_kill(options: RigOptions | None = None, *, log_dir: Path | None = None) -> ItemResult:
     """SIGKILL the front door mid-attempt (an attempt started, a refused accept recorded, the guidance
     pulling); after the launcher restarts it, the attempt is still there, unchanged, and ``interrupted``."""
@@ -597,14 +625,19 @@ def api_kill(options: RigOptions | None = None, *, log_dir: Path | None = None) 
     result = ItemResult("fault_6_api_sigkill")
     with open_rig(opts, log_dir=log_dir) as rig:
         assert rig.api_url is not None and rig.api_db is not None
-        rig.guided_reach()
         trainee = {"Authorization": f"Bearer {rig.api_tokens['trainee']}"}
         with httpx.Client(base_url=rig.api_url, timeout=30.0, headers=trainee) as client:
             started = client.post("/api/v1/sessions/attempts", json={})
             result.figures["start_status_code"] = started.status_code
             attempt = started.json()
+            # The accept must find the tool off the needle, whatever the timing: the guidance is on at start
+            # and pulls the free master, and with it the tool, to z* within seconds. So: guidance off, the
+            # simulator reset (the PSM back 20 mm behind a grasp), and the accept once the PSM reports a tip
+            # over 10 mm from z*'s; then the hand reaches, guided.
+            _tool_off_the_needle(rig)
             accept = client.post("/api/v1/grasp/accept", json={})
             result.figures["accept_status_code"] = accept.status_code
+            rig.guided_reach()
             before = client.get(f"/api/v1/sessions/attempts/{attempt['id']}").json()
         old = rig.pid("api")
         assert old is not None

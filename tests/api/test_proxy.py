@@ -248,6 +248,8 @@ def test_refused_before_the_upgrade_and_never_upstream(echo_door: FrontDoor, ech
     assert _handshake_status(url, origin=None, headers=trainee) == 403  # no Origin: not a browser of ours
     assert len(echo.requests) == upstream_before  # none of them reached the dashboard
     assert _handshake_status(url + "/", origin=origin, headers=trainee) == 101  # control: this one is fine
+    # The echo server records a request in its connection handler, which runs after the handshake.
+    wait_until(lambda: len(echo.requests) == upstream_before + 1, 10.0, "the control upgrade upstream")
     assert len(echo.requests) == upstream_before + 1
 
 
