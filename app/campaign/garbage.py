@@ -164,17 +164,17 @@ class GarbagePublisher:
         self.thread.join(10.0)
 
 
-def guided_grasp(rig: Rig, *, timeout_s: float = 120.0, settle_mm: float = 3.0) -> dict[str, Any]:
-    """A whole guided grasp with typed messages only: guidance on, the hand reaching for a grasp off z*, the
-    pull, ``accept_grasp`` once the MTM settled (re-enabling after a watchdog trip, as an operator would),
-    and the stitch outcome. Returns what was taken and the outcome (None when refused)."""
+ACCEPT_TRIES = 3  # as an operator would: a refused grasp, then the reach again under guidance
+
+
+def _settled(rig: Rig, states: Any, start: float, timeout_s: float, settle_mm: float) -> list[float]:
+    """Follow the guidance until the MTM settled (within ``settle_mm`` of the target, or still), re-enabling
+    after a watchdog trip as an operator would; the distances seen."""
     from app.bus.schemas import GuidanceEnable
 
-    states = rig.guidance_states()
-    optimum = rig.guided_reach()
-    start = time.monotonic()
     distances: list[float] = []
     index = len(states)
+    began = time.monotonic()
     while time.monotonic() - start < timeout_s:
         index, _, state = states.wait_for(lambda _s: True, EVENT_TIMEOUT_S, after=index)
         index += 1
@@ -190,18 +190,37 @@ def guided_grasp(rig: Rig, *, timeout_s: float = 120.0, settle_mm: float = 3.0) 
             continue
         distances.append(state.distance_m)
         stopped = len(distances) > 1000 and max(distances[-500:]) - min(distances[-500:]) < 1e-4
-        if time.monotonic() - start > 3.0 and (state.distance_m < settle_mm * 1e-3 or stopped):
+        if time.monotonic() - began > 3.0 and (state.distance_m < settle_mm * 1e-3 or stopped):
             break
         index = len(states)  # skip to the newest: the loop only needs to follow, not to read every state
+    return distances
+
+
+def guided_grasp(rig: Rig, *, timeout_s: float = 120.0, settle_mm: float = 3.0) -> dict[str, Any]:
+    """A whole guided grasp with typed messages only: guidance on, the hand reaching for a grasp off z*, the
+    pull, ``accept_grasp`` once the MTM settled (re-enabling after a watchdog trip, as an operator would;
+    up to :data:`ACCEPT_TRIES` reaches when refused), and the stitch outcome. Returns what was taken (the
+    last try) and the outcome (None when refused)."""
+
+    states = rig.guidance_states()
+    optimum = rig.guided_reach()
+    start = time.monotonic()
+    distances: list[float] = []
     app = rig.keys.app
-    with rig.system.expect(app.grasp_taken, JsonCodec(GraspTaken)) as taken_exp:
-        taken = rig.system.command_until(
-            app.command("accept_grasp"),
-            JsonCodec(AcceptGrasp),
-            lambda: AcceptGrasp(stamp=time.time()),
-            taken_exp,
-            timeout_s=30.0,
-        )
+    for attempt in range(ACCEPT_TRIES):
+        if attempt > 0:  # refused: guidance on again and the hand reaching for z* itself, as the cue told it
+            rig.guided_reach(offset=(0.0, 0.0))
+        distances += _settled(rig, states, start, timeout_s, settle_mm)
+        with rig.system.expect(app.grasp_taken, JsonCodec(GraspTaken)) as taken_exp:
+            taken = rig.system.command_until(
+                app.command("accept_grasp"),
+                JsonCodec(AcceptGrasp),
+                lambda: AcceptGrasp(stamp=time.time()),
+                taken_exp,
+                timeout_s=30.0,
+            )
+        if taken.accepted:
+            break
     outcome = None
     if taken.accepted:
         outcome = rig.system.wait_for(app.stitch_outcome, JsonCodec(StitchOutcome), timeout_s=timeout_s)
@@ -211,6 +230,7 @@ def guided_grasp(rig: Rig, *, timeout_s: float = 120.0, settle_mm: float = 3.0) 
         "outcome": None if outcome is None else outcome.model_dump(mode="json"),
         "distance_end_m": distances[-1] if distances else None,
         "seconds": round(time.monotonic() - start, 2),
+        "accept_tries": attempt + 1,
     }
 
 

@@ -164,9 +164,11 @@ def test_a_grasp_accepted_through_the_page_is_recorded_in_the_database(context: 
     page = _open_view(context, system, "trainee")
     # The trainee's hand (the simulated operator) reaches for z*, pulled by the guidance; then the trainee
     # clicks the page's button, as a person would, and the grasp service judges the tool against the needle.
-    bus.publish(app.sim_hand, JsonCodec(SimHand), SimHand(stamp=time.time(), z=optimum.z_star))
     taken: GraspTaken | None = None
     for _ in range(MAX_ACCEPTS):
+        # (Again before each try: a watchdog trip of the loaded machine re-latches eq. 18, and the hand's
+        # reach is computed through the mapping in force when it is sent.)
+        bus.publish(app.sim_hand, JsonCodec(SimHand), SimHand(stamp=time.time(), z=optimum.z_star))
         bus.settle_hand(timeout_s=30.0)
         with bus.expect(app.grasp_taken, JsonCodec(GraspTaken)) as answer:
             page.get_by_role("button", name="Accept grasp").click()
