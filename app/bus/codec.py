@@ -9,6 +9,8 @@ than its key's (:meth:`app.bus.keys.RobotKeys.frame_of`) is refused too, before 
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Generic, Protocol, TypeVar
 
@@ -22,6 +24,7 @@ DEFAULT_CDR_MAX_BYTES = 64 * 1024
 DEFAULT_JSON_MAX_BYTES = 1024 * 1024
 
 T = TypeVar("T")
+M = TypeVar("M")
 
 
 class Codec(Protocol[T]):
@@ -65,17 +68,14 @@ def _frame_mismatch(frame_id: str, expected: str) -> str | None:
 
 
 @dataclass(frozen=True)
-class FrameChecked(Generic[F]):
-    """``inner``, refusing a message whose header frame_id is not exactly ``frame_id``.
+class Checked(Generic[M]):
+    """``inner``, refusing a decoded message ``check`` finds unusable (it returns why, or None) with
+    :class:`MessageRejected` (the subscriber counts and logs it); with ``on_encode``, refusing to encode
+    such a message too (:class:`InvalidMessage`), so it never reaches the wire either."""
 
-    No normalisation (no leading ``/`` stripped, no case folded) and no empty frame taken as "the default":
-    a pose or wrench whose frame is not the one the consumer computes in would be used in the wrong frame.
-    Decoding raises :class:`MessageRejected` (the subscriber counts and logs it); encoding a message in
-    another frame raises :class:`InvalidMessage`, so a wrong frame never reaches the wire either.
-    """
-
-    inner: Codec[F]
-    frame_id: str
+    inner: Codec[M]
+    check: Callable[[M], str | None]
+    on_encode: bool = False
 
     @property
     def type_name(self) -> str:
@@ -89,15 +89,29 @@ class FrameChecked(Generic[F]):
     def encoding(self) -> str:
         return self.inner.encoding
 
-    def encode(self, message: F) -> bytes:
-        reason = _frame_mismatch(message.frame_id, self.frame_id)
-        if reason is not None:
-            raise InvalidMessage(f"{self.type_name} in {reason}")
+    def encode(self, message: M) -> bytes:
+        if self.on_encode:
+            reason = self.check(message)
+            if reason is not None:
+                raise InvalidMessage(f"{self.type_name}: {reason}")
         return self.inner.encode(message)
 
-    def decode(self, payload: bytes, *, key: str) -> F:
+    def decode(self, payload: bytes, *, key: str) -> M:
         message = self.inner.decode(payload, key=key)
-        reason = _frame_mismatch(message.frame_id, self.frame_id)
+        reason = self.check(message)
         if reason is not None:
             raise MessageRejected(key, reason)
         return message
+
+
+def _frame_reason(message: Framed, *, expected: str) -> str | None:
+    return _frame_mismatch(message.frame_id, expected)
+
+
+def FrameChecked(inner: Codec[F], frame_id: str) -> Checked[F]:
+    """``inner``, refusing a message whose header frame_id is not exactly ``frame_id``, decoding and encoding.
+
+    No normalisation (no leading ``/`` stripped, no case folded) and no empty frame taken as "the default":
+    a pose or wrench whose frame is not the one the consumer computes in would be used in the wrong frame.
+    """
+    return Checked(inner, functools.partial(_frame_reason, expected=frame_id), on_encode=True)

@@ -32,15 +32,14 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Generic, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import pinocchio as pin
 
 from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, STATE_COMMAND, WRENCH_STAMPED
 from app.bus.cdr_stream import joint_state_codec, joint_state_stream, pose_stream, wrench_stream
-from app.bus.codec import Codec, FrameChecked
-from app.bus.errors import MessageRejected
+from app.bus.codec import Checked, Codec, FrameChecked
 from app.bus.messages import JointStateMsg, OperatingState, OperatingStateMsg, PoseMsg, Stamp, StringStampedMsg
 from app.bus.schemas import COMMAND_MAX_BYTES, ConfigValue, JsonCodec, NeedleNudge, Reset, Scenario, SimHand
 from app.bus.session import EVENT, STATE, Received, TypedPublisher
@@ -97,36 +96,6 @@ class ArmStatus:
 
 
 # ------------------------------------------------------------------------------------- codecs
-
-
-@dataclass(frozen=True)
-class Checked(Generic[M]):
-    """A codec that also refuses decoded messages the simulator cannot use (``check`` returns why, or None)."""
-
-    inner: Codec[M]
-    check: Callable[[M], str | None]
-
-    @property
-    def type_name(self) -> str:
-        return self.inner.type_name
-
-    @property
-    def max_bytes(self) -> int:
-        return self.inner.max_bytes
-
-    @property
-    def encoding(self) -> str:
-        return self.inner.encoding
-
-    def encode(self, message: M) -> bytes:
-        return self.inner.encode(message)
-
-    def decode(self, payload: bytes, *, key: str) -> M:
-        message = self.inner.decode(payload, key=key)
-        reason = self.check(message)
-        if reason is not None:
-            raise MessageRejected(key, reason)
-        return message
 
 
 def _joint_field(name: str, length: int) -> Callable[[JointStateMsg], str | None]:
