@@ -82,8 +82,10 @@ def test_a_grasp_accepted_through_the_api_is_recorded(system: HeadlessSystem, li
         # The trainee's hand (the simulated operator) reaches for z*, pulled by the guidance; the jaws close
         # once it has settled, and again after more settling if the grasp service refused (it says how far off).
         keys = system.keys.app
-        system.publish(keys.sim_hand, JsonCodec(SimHand), SimHand(stamp=time.time(), z=optimum.z_star))
         for _ in range(MAX_ACCEPTS):
+            # The reach again before each try: a watchdog trip of the loaded machine re-latches eq. 18, and
+            # the hand's reach is computed through the mapping in force when it is sent.
+            system.publish(keys.sim_hand, JsonCodec(SimHand), SimHand(stamp=time.time(), z=optimum.z_star))
             system.settle_hand(timeout_s=20.0)
             result = trainee.post("/api/v1/grasp/accept", params={"wait_stitch": "true"})
             assert result.status_code == 200, result.text
