@@ -55,11 +55,17 @@ class MasterSlaveMapping:
             raise InvalidGuidanceInput(f"scale must be in (0, 10], got {self.scale!r} (dVRK uses 0.2–0.5)")
 
     @classmethod
-    def latched(cls, T_mtmbase_mtmtip: Array, T_psmbase_psmtip: Array, scale: float) -> MasterSlaveMapping:
-        """Eq. (18) latched so that the MTM pose now maps to the PSM pose now: R_align = I,
-        R_c = R_mtm R_psm^T, p_c = p_mtm - R_c p_psm / scale (what teleoperation latches when it starts
-        following, seen from outside: from the two measured poses)."""
-        R_c = T_mtmbase_mtmtip[:3, :3] @ T_psmbase_psmtip[:3, :3].T
+    def latched(
+        cls, T_mtmbase_mtmtip: Array, T_psmbase_psmtip: Array, scale: float, R_mtmbase_psmbase: Array | None = None
+    ) -> MasterSlaveMapping:
+        """Eq. (18) latched so that the MTM position now maps to the PSM position now: R_align = I,
+        p_c = p_mtm - R_c p_psm / scale (what teleoperation latches when it starts following, seen from
+        outside: from the two measured poses). ``R_mtmbase_psmbase`` is the registration R_c of the bases,
+        which a session does not change; None takes it from the two orientations now, R_c = R_mtm R_psm^T,
+        right only while the PSM holds the orientation the MTM commands (at the start, not necessarily at a
+        re-latch: a wrist at its limit or a lagging tool would turn every later target and, through R_c,
+        every position)."""
+        R_c = T_mtmbase_mtmtip[:3, :3] @ T_psmbase_psmtip[:3, :3].T if R_mtmbase_psmbase is None else R_mtmbase_psmbase
         p_c = T_mtmbase_mtmtip[:3, 3] - R_c @ T_psmbase_psmtip[:3, 3] / scale
         return cls(R_c, p_c, np.eye(3), scale)
 

@@ -120,6 +120,7 @@ class DriveControls:
         scale: float,
         T_world_psmbase: Array,
         T_world_needle_start: Array,
+        registration: Array | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.handlers = handlers
@@ -131,6 +132,8 @@ class DriveControls:
         self._lock = threading.RLock()
         self.clients: dict[int, _Client] = {}
         self.coupling: HandCoupling | None = None
+        # R_c of eq. (18): configured, else learned at the first grab and kept (as the guidance keeps it)
+        self.registration = registration
         self.T_world_hand: Array | None = None  # where the hand holds the master (world), None: let go
         self._grab: _Grab | None = None
         self._mtm: Latest[PoseMsg] | None = None
@@ -313,8 +316,10 @@ class DriveControls:
             received = self._mtm.get() if self._mtm is not None else None
             if received is not None and received.arrival_s >= grab.requested_s and self.T_world_tip is not None:
                 self.coupling = HandCoupling.latch(
-                    received.message.to_transform(), self.T_world_tip, self.T_world_psmbase, self.scale
-                )
+                    received.message.to_transform(), self.T_world_tip, self.T_world_psmbase, self.scale,
+                    self.registration,
+                )  # fmt: skip
+                self.registration = self.coupling.mapping.R_mtmbase_psmbase
                 self._grab = None
                 self._close_mtm()
                 outcome = Outcome(True, "holding the master: drag the gizmo or use the jog keys; 'Let go' releases it")

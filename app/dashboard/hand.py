@@ -158,10 +158,19 @@ class HandCoupling:
     T_world_psmbase: Array
 
     @classmethod
-    def latch(cls, T_mtmbase_mtmtip: Array, T_world_tip: Array, T_world_psmbase: Array, scale: float) -> HandCoupling:
-        """The MTM pose now maps to the tool pose now (both measured)."""
+    def latch(
+        cls,
+        T_mtmbase_mtmtip: Array,
+        T_world_tip: Array,
+        T_world_psmbase: Array,
+        scale: float,
+        R_mtmbase_psmbase: Array | None = None,
+    ) -> HandCoupling:
+        """The MTM position now maps to the tool position now (both measured), through the registration
+        ``R_mtmbase_psmbase`` (None: from the two orientations now; see :meth:`MasterSlaveMapping.latched`)."""
         T_psmbase_tip = transform_inverse(T_world_psmbase) @ T_world_tip
-        return cls(MasterSlaveMapping.latched(T_mtmbase_mtmtip, T_psmbase_tip, scale), T_world_psmbase.copy())
+        mapping = MasterSlaveMapping.latched(T_mtmbase_mtmtip, T_psmbase_tip, scale, R_mtmbase_psmbase)
+        return cls(mapping, T_world_psmbase.copy())
 
     def mtm_from_gizmo(self, T_world_gizmo: Array) -> Array:
         """The MTM tip pose (MTM base frame) that commands the tool to the gizmo."""

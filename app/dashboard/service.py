@@ -208,6 +208,7 @@ class Dashboard:
                 counters=c,
             ),
             scale=ctx.settings.teleoperation_scale,
+            registration=ctx.settings.teleoperation_registration(),
             T_world_psmbase=self.problem.stitch.T_world_base,
             T_world_needle_start=self.problem.stitch.T_world_needle(0.0),
         )

@@ -44,8 +44,9 @@ from app.bus.schemas import (
     StitchRefused,
     StitchTrace,
 )
-from app.control.grasp_acceptance import GraspAttempt, attempt_grasp
+from app.control.grasp_acceptance import GraspAcceptance, GraspAttempt, accept_grasp, branch_of
 from app.errors import InvalidGraspError, NeedleGuideError
+from app.grasp.cost import Branch as IkBranch
 from app.grasp.cost import CostBatch
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import Array, transform_inverse
@@ -76,7 +77,10 @@ class GraspReferee:
 
         self.ctx = ctx
         self.problem = problem
-        self._scored: tuple[tuple[int, float, float], GraspProblem] | None = None  # see scoring_problem()
+        # See scoring_problem(); seeded with this service's own H, which is what the optimiser minimises unless
+        # its configuration changed (building another problem takes seconds on a loaded machine).
+        own = (problem.stitch.n_samples, float(1.0 / problem.cost.inv_lambda), float(problem.cost.w_manip))
+        self._scored: tuple[tuple[int, float, float], GraspProblem] | None = (own, problem)
         robot, app = ctx.keys.robot, ctx.keys.app
         psm_cp, needle = (
             FrameChecked(POSE_STAMPED, robot.frame_of(n)) for n in ("psm_measured_cp", "needle_measured_cp")
@@ -218,16 +222,24 @@ class GraspReferee:
         return received.message
 
     def judge(self, *, user: str | None = None) -> GraspAttempt:
-        """Judge the tool against the needle now and publish the grasp taken (``user``: who asked)."""
+        """Judge the tool against the needle now and publish the grasp taken (``user``: who asked); then, if
+        accepted, run the stitch from it and publish its outcome. The verdict goes out before the stitch runs
+        (0.1 s on a quiet core, seconds on a loaded one): the operator closed the jaws now."""
         tip: PoseMsg = self._fresh(self._psm_cp, "PSM1/measured_cp")  # type: ignore[assignment]
         joints: JointStateMsg = self._fresh(self._psm_js, "PSM1/measured_js")  # type: ignore[assignment]
         needle: PoseMsg = self._fresh(self._needle, "needle/measured_cp")  # type: ignore[assignment]
         T_base_needle = transform_inverse(self.problem.stitch.T_world_base) @ needle.to_transform()
-        attempt = attempt_grasp(
-            self.problem, T_base_needle, tip.to_transform(), np.asarray(joints.position, dtype=float)
-        )
-        self._publish(attempt, user, needle.to_transform())
-        return attempt
+        acceptance = accept_grasp(self.problem.manifold, T_base_needle, tip.to_transform())
+        branch = None
+        if acceptance.accepted:
+            branch = branch_of(self.problem, acceptance, T_base_needle, np.asarray(joints.position, dtype=float))
+        self._publish_taken(acceptance, branch, user, needle.to_transform())
+        if branch is None:
+            return GraspAttempt(acceptance, None)
+        execution = execute_grasp(self.problem, acceptance.z_taken, branch=branch)
+        z = acceptance.z_taken
+        self._outcome.put(stitch_outcome(execution, (float(z[0]), float(z[1]))))
+        return GraspAttempt(acceptance, execution)
 
     def z_star(self) -> Array | None:
         """The optimiser's newest feasible z*, or None."""
@@ -262,8 +274,14 @@ class GraspReferee:
             cost = cost.with_stitch(problem.stitch.moved(T_delta))
         return cost.evaluate(problem.manifold.clip(z))
 
-    def _publish(self, attempt: GraspAttempt, user: str | None = None, T_world_needle: Array | None = None) -> None:
-        acc = attempt.acceptance
+    def _publish_taken(
+        self,
+        acc: GraspAcceptance,
+        branch: IkBranch | None,
+        user: str | None = None,
+        T_world_needle: Array | None = None,
+    ) -> None:
+        """``grasp/taken`` for a verdict; ``branch``: the one the PSM is on when accepted (it executes on it)."""
         z = acc.z_taken
         batch = self.H_at(z, T_world_needle)
         z_star = self.z_star()
@@ -272,8 +290,8 @@ class GraspReferee:
             T_a, T_b = self.problem.manifold.T_needle_tip(z), self.problem.manifold.T_needle_tip(z_star)
             distance = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
         # The branch the PSM is on when it executes, else the cheapest one, else the jaw orientation alone.
-        on = attempt.execution.plan.branch if attempt.execution is not None else batch.branch(0)
-        branch = (
+        on = branch if branch is not None else batch.branch(0)
+        taken_branch = (
             Branch(jaw_flipped=on.jaw_flipped, roll_turns=on.roll_turns)
             if on
             else Branch(jaw_flipped=acc.jaw_flipped, roll_turns=0)
@@ -282,7 +300,7 @@ class GraspReferee:
             GraspTaken(
                 stamp=time.time(),
                 z=(float(z[0]), float(z[1])),
-                branch=branch,
+                branch=taken_branch,
                 H=float(batch.H[0]) if batch.feasible[0] else None,
                 distance_m=distance,
                 accepted=acc.accepted,
@@ -293,9 +311,6 @@ class GraspReferee:
             )
         )
         self.ctx.log.info("%s", acc.message)
-        if attempt.execution is None:
-            return
-        self._outcome.put(stitch_outcome(attempt.execution, (float(z[0]), float(z[1]))))
 
 
 def _vector6(row: Array) -> tuple[float, float, float, float, float, float]:

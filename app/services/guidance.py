@@ -12,9 +12,11 @@ the subscribers stored — it never waits on a message or on the optimiser:
 ``MTMR/measured_js`` (and ``MTMR/body/measured_cf`` as the hand wrench w_h if fresh), ``PSM1/measured_cp``,
 both arms' ``operating_state`` and the newest ``needleguide/optimiser/optimum``. The target is eq. (18):
 the optimum's ``T_psmbase_tip`` mapped to the MTM with the teleoperation scale and the coupling latched at
-engagement, R_c = R_mtm R_psm^T (R_align = I) and p_c = p_mtm - R_c p_psm / scale, so the hand's pose then
-maps to the PSM's pose then, as the teleoperation's latch does. :class:`app.control.GuidanceController`
-computes the capped, rate-limited cue.
+engagement, p_c = p_mtm - R_c p_psm / scale (R_align = I), so the hand's position then maps to the PSM's
+position then, as the teleoperation's latch does. The registration R_c is ``settings.teleoperation_registration_xyzw``
+or, unset, R_mtm R_psm^T at the first coupling, kept for the process's life (a re-latch while the tool is
+not holding the orientation the master commands would otherwise turn every target; logged when it is 10 deg
+off). :class:`app.control.GuidanceController` computes the capped, rate-limited cue.
 
 States, each period:
 
@@ -98,11 +100,20 @@ MTM_JOINTS = 7
 LOOP_JOIN_TIMEOUT_S = 2.0
 OPTIMUM_MAX_AGE_S = 3.0  # [s] three of the optimiser's 1 s republications missed: its target is no longer trusted
 TIMER_SLACK_PERIODS = 0.5  # [periods] late an MTM state may be before the timer runs a period without it
+# [s] idle a late period leaves before the next one. The loop runs SCHED_FIFO above the router that shares its
+# CPU (app.services.runtime): on a machine too slow for the period, back-to-back periods would keep that
+# router, and this process's own network threads, from ever running, and the MTM stream would stop reaching
+# the loop (seen on a 2-core machine ~3x slower than usual: the watchdog tripped 12 ms after every
+# re-enable). Late periods then cost deadline misses, which the loop counts, not the bus.
+OVERRUN_IDLE_S = 2e-4
 STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the check is "older than", strictly)
 # Config the supervisor may set (app.dashboard.settings_form): the caps at most these hard ones, which the
 # dashboard also enforces; a real MTM renders a few newtons, and the guidance is a cue, not a restraint.
 HARD_CAPS = {"force_cap_N": 10.0, "torque_cap_Nm": 0.5}
 SETTABLE = frozenset({"passivity_tank", "teleoperation_scale", *HARD_CAPS})
+
+
+REGISTRATION_WARN_RAD = math.radians(10.0)
 
 
 def _bounded(name: str, value: ConfigValue, upper: float) -> float:
@@ -136,13 +147,6 @@ def target_from_optimum(optimum: Optimum, arrival_s: float = math.inf) -> Target
     q = np.asarray(pose.quaternion_xyzw, dtype=float)
     T = make_transform(matrix_from_quaternion_xyzw(q / np.linalg.norm(q)), pose.position_m)
     return Target(T, None, optimum.z_star, arrival_s)
-
-
-def couple_at(T_mtmbase_mtmtip: Array, T_psmbase_psmtip: Array, scale: float) -> MasterSlaveMapping:
-    """Eq. (18) latched so the MTM pose now maps to the PSM pose now (R_align = I, R_c = R_mtm R_psm^T)."""
-    R_c = T_mtmbase_mtmtip[:3, :3] @ T_psmbase_psmtip[:3, :3].T
-    p_c = T_mtmbase_mtmtip[:3, 3] - R_c @ T_psmbase_psmtip[:3, 3] / scale
-    return MasterSlaveMapping(R_c, p_c, np.eye(3), scale)
 
 
 def cartesian_mass(law: CartesianImpedance, q_mtm: Array) -> Array:
@@ -229,6 +233,8 @@ class GuidanceLoop:
         self.ever_fresh = False  # MTM and PSM state have been fresh since start
         self.latched_fault: str | None = None
         self.mapping: MasterSlaveMapping | None = None
+        self.registration: Array | None = ctx.settings.teleoperation_registration()  # R_c of eq. 18 (_couple)
+        self.couplings = 0  # times eq. (18) was latched
         self.seq = 0
         self.loops = 0
         self.input_stamp_s: float | None = None  # stamp of the MTM state the current period used
@@ -355,6 +361,7 @@ class GuidanceLoop:
             "gains_refused": self.gains_refused,
             "last_gains_refusal": self.last_gains_refusal,
             "enables_refused": self.enables_refused,
+            "couplings": self.couplings,
             "passivity_tank": self.tank_on,
             "loops": self.loops,
             "deadline_misses": self.deadline_misses,
@@ -544,11 +551,32 @@ class GuidanceLoop:
             out = self._compensation_only(q, qd, None)
             return out, "guidance off (send guidance_enable to switch it on)", mtm.arrival_s
         if self.mapping is None:
-            self.mapping = couple_at(self.law.kinematics.tip_pose(q), psm.message.to_transform(), self.scale)
+            self._couple(self.law.kinematics.tip_pose(q), psm.message.to_transform())
         target = self._current_target(now_s)
         out = self._engaged(target, q, qd, mtm.arrival_s, now_s)
         fault = None if target.T_psmbase_tip is not None and self.mapping is not None else f"no target: {target.reason}"
         return out, fault, mtm.arrival_s
+
+    def _couple(self, T_mtm: Array, T_psm: Array) -> None:
+        """Latch eq. (18) where the arms are now, through the registration: the configured one, else the one
+        learned at the first coupling (at start the PSM holds the orientation the MTM commands). Re-learning
+        R_c at every re-latch would bake whatever orientation the PSM failed to follow then (a wrist at its
+        limit, a lagging tool) into the rotation that also maps every position: the hand would then be pulled
+        to a pose that does not command z*."""
+        learned = self.registration is None
+        self.mapping = MasterSlaveMapping.latched(T_mtm, T_psm, self.scale, self.registration)
+        self.registration = self.mapping.R_mtmbase_psmbase
+        self.couplings += 1
+        if learned:
+            self.ctx.log.info("registration R_c learned at the first coupling")
+            return
+        off = rotation_angle(self.mapping.mtm_from_psm(T_psm)[:3, :3].T @ T_mtm[:3, :3])
+        if off > REGISTRATION_WARN_RAD:
+            self.ctx.log.warning(
+                "coupled again with the PSM %.1f deg from the orientation the MTM commands (teleoperation "
+                "aligns within 10 deg): the cue pulls to where z* would be once it follows",
+                math.degrees(off),
+            )
 
     def _send(self, out: _Output) -> None:
         if self.mode is GuidanceMode.JOINT_EFFORTS:
@@ -625,7 +653,11 @@ class GuidanceLoop:
         timer_s = time.monotonic() + self.period_s
         while not self.ctx.stop.is_set():
             wait_s = timer_s - time.monotonic()
-            by_input = self._mtm_arrived.wait(wait_s) if wait_s > 0.0 else self._mtm_arrived.is_set()
+            if wait_s > 0.0:
+                by_input = self._mtm_arrived.wait(wait_s)
+            else:  # late: still leave the CPU for a moment (see OVERRUN_IDLE_S) before the next period
+                time.sleep(OVERRUN_IDLE_S)
+                by_input = self._mtm_arrived.is_set()
             self._mtm_arrived.clear()
             start_s = time.monotonic()
             latest = self.mtm_js.get()

@@ -6,15 +6,18 @@ service reads only the fields it needs. Values are validated on load (pydantic-s
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, check_endpoints
 from app.bus.errors import SessionError
 from app.bus.keys import FRAMED_KEY_NAMES, AppKeys, BusKeys, FramedKeyName, RobotKeys
+from app.kinematics.se3 import matrix_from_quaternion_xyzw
 
 __all__ = ["DEFAULT_ROUTER", "DVRK_FRAMES", "Settings"]
 
@@ -53,6 +56,12 @@ class Settings(BaseSettings):
         "DEFAULT_PSM_RATE_HZ); the MTM plant runs at 1 kHz whatever this is; 1000 runs all of it every period",
     )
     teleoperation_scale: float = Field(default=0.2, gt=0.0, le=1.0)
+    teleoperation_registration_xyzw: tuple[float, float, float, float] | None = Field(
+        default=None,
+        description="rotation from the PSM base to the MTM base the teleoperation maps through (R_c of eq. 18, "
+        "a unit quaternion x, y, z, w; on a dVRK the console's registration); unset: the guidance learns it "
+        "from the arms' orientations at its first coupling and keeps it",
+    )
     guidance_mode: Literal["servo_jf", "body/servo_cf"] = "servo_jf"
     stale_periods: int = Field(default=3, ge=1, le=100)
     realtime: bool = Field(
@@ -90,6 +99,16 @@ class Settings(BaseSettings):
             raise ValueError(str(exc)) from exc
         return endpoint
 
+    @field_validator("teleoperation_registration_xyzw")
+    @classmethod
+    def _unit_quaternion(cls, q: tuple[float, float, float, float] | None) -> tuple[float, float, float, float] | None:
+        if q is None:
+            return q
+        norm = math.sqrt(sum(c * c for c in q)) if all(math.isfinite(c) for c in q) else math.nan
+        if not abs(norm - 1.0) < 1e-3:
+            raise ValueError(f"teleoperation_registration_xyzw must be a finite unit quaternion, got {list(q)}")
+        return q
+
     @field_validator("frames")
     @classmethod
     def _framed_keys(cls, frames: dict[str, str]) -> dict[str, str]:
@@ -97,6 +116,14 @@ class Settings(BaseSettings):
         if unknown:
             raise ValueError(f"frames names unknown robot keys {unknown}; one of {', '.join(FRAMED_KEY_NAMES)}")
         return frames
+
+    def teleoperation_registration(self) -> np.ndarray | None:
+        """R_c of eq. (18) from ``teleoperation_registration_xyzw`` (3x3), or None when it is to be learned."""
+        q = self.teleoperation_registration_xyzw
+        if q is None:
+            return None
+        v = np.asarray(q, dtype=float)
+        return matrix_from_quaternion_xyzw(v / np.linalg.norm(v))
 
     def robot_frames(self) -> tuple[tuple[FramedKeyName, str], ...]:
         """The frame overrides of this profile: DVRK_FRAMES for a real dVRK, then ``frames``."""

@@ -30,7 +30,6 @@ import pinocchio as pin
 
 from app.errors import NeedleGuideError, require_positive_fields
 from app.kinematics.se3 import Array
-from app.sim.clik import min_jerk
 
 __all__ = ["HandAction", "HandParameters", "SimulatedOperator"]
 
@@ -83,16 +82,22 @@ class SimulatedOperator:
                 raise NeedleGuideError(f"{name} must be a finite 4x4 transform")
         self._rotvec = pin.log3(self.T_intended[:3, :3] @ self.T_start[:3, :3].T)  # base axes
         self._settled_since_s: float | None = None
+        self._at_end: tuple[Array, Array] | None = None  # the reference once the reach has ended
         self.arrived_at_s: float | None = None
 
     def reference(self, t_s: float) -> tuple[Array, Array]:
-        """Minimum-jerk reference pose and twist [m/s, rad/s] at t."""
-        s_arr, ds_arr = min_jerk(np.array([t_s]), self.params.reach_duration_s)
-        s, ds = float(s_arr[0]), float(ds_arr[0])
+        """Minimum-jerk reference pose and twist [m/s, rad/s] at t (constant once the reach has ended: computed
+        once then; the simulator asks every 1 ms period, and this was a third of its step)."""
+        if self._at_end is not None and t_s >= self.params.reach_duration_s:
+            return self._at_end
+        s, ds = _min_jerk(t_s, self.params.reach_duration_s)
         T = np.eye(4)
         T[:3, 3] = self.T_start[:3, 3] + s * (self.T_intended[:3, 3] - self.T_start[:3, 3])
         T[:3, :3] = pin.exp3(s * self._rotvec) @ self.T_start[:3, :3]
         twist = np.concatenate(((self.T_intended[:3, 3] - self.T_start[:3, 3]) * ds, self._rotvec * ds))
+        if t_s >= self.params.reach_duration_s:
+            T.flags.writeable = twist.flags.writeable = False  # shared by every later call
+            self._at_end = (T, twist)
         return T, twist
 
     def act(self, t_s: float, T_base_tip: Array, twist_tip: Array) -> HandAction:
@@ -129,5 +134,13 @@ class SimulatedOperator:
         p = self.params
         if self.arrived_at_s is None:
             return p.gripper_open_rad
-        s, _ = min_jerk(np.array([t_s - self.arrived_at_s]), p.gripper_close_duration_s)
-        return p.gripper_open_rad + float(s[0]) * (p.gripper_closed_rad - p.gripper_open_rad)
+        s, _ = _min_jerk(t_s - self.arrived_at_s, p.gripper_close_duration_s)
+        return p.gripper_open_rad + s * (p.gripper_closed_rad - p.gripper_open_rad)
+
+
+def _min_jerk(t_s: float, duration_s: float) -> tuple[float, float]:
+    """:func:`app.sim.clik.min_jerk` for one time, in floats (its one-element arrays cost ~10 us a call)."""
+    tau = min(max(t_s / duration_s, 0.0), 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration_s
+    return s, ds

@@ -91,3 +91,16 @@ def test_a_wrong_frame_needle_pose_is_refused_counted_not_held_and_the_service_k
     finally:
         answers.close()
     assert outcome.kind == "preview" and outcome.z == (float(z[0]), float(z[1]))
+
+
+def test_the_teleoperation_registration_is_a_unit_quaternion_or_learned() -> None:
+    """``teleoperation_registration_xyzw`` (R_c of eq. 18, a dVRK console's registration): unset, the
+    guidance and the dashboard learn it at their first coupling; set, it must be a finite unit quaternion."""
+    assert Settings().teleoperation_registration() is None
+    half = np.sqrt(0.5)
+    R = Settings(teleoperation_registration_xyzw=(0.0, 0.0, half, half)).teleoperation_registration()
+    assert R is not None
+    np.testing.assert_allclose(R, [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], atol=1e-12)
+    for bad in ((0.0, 0.0, 0.0, 2.0), (float("nan"), 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0)):
+        with pytest.raises(ValidationError, match="unit quaternion"):
+            Settings(teleoperation_registration_xyzw=bad)

@@ -46,11 +46,10 @@ from app.bus.session import (
     set_config,
     wait_for_queryable,
 )
-from app.control import CartesianImpedance
+from app.control import CartesianImpedance, MasterSlaveMapping
 from app.control.step_response import NOMINAL_Q_MTM_DEG
 from app.kinematics.se3 import make_transform
 from app.models import build_mtm_model, load_mtm
-from app.services.guidance import couple_at
 from app.services.runtime import pace, place_process
 from app.services.settings import Settings
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
@@ -98,9 +97,7 @@ class RobotPlayer:
         self.names = names
         self.payloads = {"good": _joint_state_payload(Q_MTM, names), "nan": _nan_joint_state_payload(names)}
         self.mode = "good"  # good | nan | stop
-        self.psm_cp = POSE_STAMPED.encode(
-            PoseMsg.from_transform(T_PSM, stamp=Stamp.now(), frame_id=ROBOT.frame_of("psm_measured_cp"))
-        )
+        self.set_psm_yaw(0.0)
         self.psm_js = _joint_state_payload(np.zeros(6), tuple(f"j{i}" for i in range(6)))
         self.ready = OPERATING_STATE.encode(OperatingStateMsg(state="ENABLED", is_homed=True))
         self.pubs: dict[str, Any] = {
@@ -136,6 +133,14 @@ class RobotPlayer:
             k += 1
             next_deadline = pace(PERIOD_S, next_deadline)
 
+    def set_psm_yaw(self, yaw_rad: float) -> None:
+        """Report the PSM at T_PSM turned by ``yaw_rad`` about the base z (a tool not holding its orientation)."""
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        T = make_transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), T_PSM[:3, 3])
+        self.psm_cp = POSE_STAMPED.encode(
+            PoseMsg.from_transform(T, stamp=Stamp.now(), frame_id=ROBOT.frame_of("psm_measured_cp"))
+        )
+
     def close(self) -> None:
         self._stop.set()
         self._thread.join(2.0)
@@ -167,6 +172,10 @@ class PlayerProcess:
         self.process.stdin.flush()
         return float(self.process.stdout.readline().split()[1])
 
+    def psm_yaw(self, degrees: float) -> None:
+        """Report the PSM turned about its base z by ``degrees`` from T_PSM from now on."""
+        self.set(f"psm_yaw {degrees:g}")
+
     def last_hold(self) -> float:
         """When the robot side last received ``MTMR/hold`` (monotonic [s]; -inf if never): the arm's view."""
         return self.set("hold")
@@ -197,6 +206,11 @@ def _player_main(endpoint: str) -> None:
                 return
             if command == "hold":
                 print("hold", holds[-1], flush=True)
+                continue
+            if command.startswith("psm_yaw "):  # the PSM reported turned about its base z by this many degrees
+                player.set_psm_yaw(math.radians(float(command.split()[1])))
+                time.sleep(3 * PERIOD_S)
+                print("psm_yaw", player.last_mtm_put_s, flush=True)
                 continue
             previous = player.mode
             player.mode = command
@@ -317,7 +331,7 @@ def test_a_target_away_from_the_hand_gives_the_capped_cue_and_eq20_efforts(rig: 
     assert engaged, "no engaged period in the window"
     wrench = np.asarray(engaged[-1].wrench)
     # The cue points from the hand to the eq. (18) target: +x of the PSM base through R_c.
-    mapping = couple_at(rig.law.kinematics.tip_pose(Q_MTM), T_PSM, 0.2)
+    mapping = MasterSlaveMapping.latched(rig.law.kinematics.tip_pose(Q_MTM), T_PSM, 0.2)
     T_goal = mapping.mtm_from_psm(make_transform(np.eye(3), T_PSM[:3, 3] + TARGET_OFFSET_PSM_M))
     direction = T_goal[:3, 3] - rig.law.kinematics.tip_pose(Q_MTM)[:3, 3]
     np.testing.assert_allclose(wrench[:3], CAP_N * direction / np.linalg.norm(direction), atol=1e-6)
@@ -331,6 +345,28 @@ def test_a_target_away_from_the_hand_gives_the_capped_cue_and_eq20_efforts(rig: 
         lambda m: bool(np.allclose(m.effort, expected, atol=1e-6)), after=max(0, len(rig.efforts) - 50)
     )
     assert effort_msg.name == tuple(j.name for j in load_mtm().joints)
+
+
+def test_a_re_latch_keeps_the_registration_when_the_psm_does_not_hold_its_orientation(rig: Rig) -> None:
+    """Re-enabling latches eq. (18) again where the arms are, but only the offset: the rotation R_c between
+    the bases stays the one learned at the first coupling. A PSM reported 40 deg off the orientation the MTM
+    commands (a wrist at its limit, a lagging tool) must not turn the target: the cue would pull the hand to
+    a pose that does not command z*."""
+    first = rig.engage()
+    assert first.orientation_error_rad == pytest.approx(0.0, abs=1e-6)
+    assert first.distance_m == pytest.approx(0.05, rel=1e-6)
+    rig.player.psm_yaw(40.0)
+    try:
+        before = len(rig.states)
+        rig.engage()  # guidance_enable again: coupled anew with the turned PSM
+        _, later = rig.states.wait_for(lambda s: s.enabled and s.orientation_error_rad is not None, after=before)
+        assert later.orientation_error_rad == pytest.approx(0.0, abs=1e-6)
+        assert later.distance_m == pytest.approx(0.05, rel=1e-6)
+        config = get_config(rig.client, APP, "guidance", timeout_s=EVENT_TIMEOUT_S).values
+        assert isinstance(config["couplings"], int) and config["couplings"] >= 2
+        assert "40.0 deg from the orientation the MTM commands" in rig.service.log()
+    finally:
+        rig.player.psm_yaw(0.0)
 
 
 def test_the_state_carries_its_loop_timing(rig: Rig) -> None:
