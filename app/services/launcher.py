@@ -93,7 +93,9 @@ def _environment(settings: Settings) -> dict[str, str]:
     env = dict(os.environ)
     for name, value in settings.model_dump().items():
         if name != "connect" and value is not None:
-            env[f"NEEDLEGUIDE_{name.upper()}"] = str(value)
+            # pydantic-settings reads complex fields (frames, the registration) from the environment as JSON
+            complex_value = isinstance(value, dict | list | tuple)
+            env[f"NEEDLEGUIDE_{name.upper()}"] = json.dumps(value) if complex_value else str(value)
     return env
 
 

@@ -72,7 +72,13 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningSystem]:
         "NEEDLEGUIDE_API_DATABASE_URL": f"sqlite:///{database}",
         "NEEDLEGUIDE_API_RECORDINGS_DIR": str(tmp / "recordings"),
     }
-    settings = Settings(scenario="sh26-port", stale_periods=20, dashboard_port=free_tcp_port())
+    # The robot streams at 250 Hz here, not 1 kHz: these tests are about the pages, the front door and the
+    # records, and the 1 kHz loop (measured by `needleguide bench bus`, tested in tests/services) would
+    # otherwise take most of the two cores from the software-rendered browser on a slow machine.
+    settings = Settings(
+        scenario="sh26-port", stale_periods=20, dashboard_port=free_tcp_port(), state_rate_hz=250.0,
+        guidance_rate_hz=250.0,
+    )  # fmt: skip
     bus = HeadlessSystem(settings, services=services_for(settings, headless=False), extra_env=env)
     try:
         bus.start(timeout_s=START_TIMEOUT_S)

@@ -118,3 +118,24 @@ def test_the_embedded_front_door_gets_one_fresh_token_per_role(monkeypatch: pyte
     assert plan_front_door(ApiSettings(port=18470)).links != plan.links  # fresh every time
     configured = plan_front_door(ApiSettings(tokens=generate_tokens()))
     assert configured.links == {} and configured.env == {}  # configured tokens are never printed
+
+
+def test_the_children_read_the_launchers_settings_back_complex_fields_included(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """What the launcher hands its services as NEEDLEGUIDE_* variables parses back to the same settings:
+    the frames table and the teleoperation registration too, which pydantic-settings reads as JSON."""
+    from app.services.launcher import _environment
+
+    half = 0.5**0.5
+    given = Settings(
+        teleoperation_registration_xyzw=(0.0, 0.0, half, half),
+        frames={"psm_measured_cp": "Cart"},
+        teleoperation_scale=0.3,
+    )
+    for name, value in _environment(given).items():
+        if name.startswith("NEEDLEGUIDE_"):
+            monkeypatch.setenv(name, value)
+    again = Settings()
+    assert again.teleoperation_registration_xyzw == given.teleoperation_registration_xyzw
+    assert again.frames == {"psm_measured_cp": "Cart"} and again.teleoperation_scale == 0.3
