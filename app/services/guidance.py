@@ -104,8 +104,12 @@ TIMER_SLACK_PERIODS = 0.5  # [periods] late an MTM state may be before the timer
 # CPU (app.services.runtime): on a machine too slow for the period, back-to-back periods would keep that
 # router, and this process's own network threads, from ever running, and the MTM stream would stop reaching
 # the loop (seen on a 2-core machine ~3x slower than usual: the watchdog tripped 12 ms after every
-# re-enable). Late periods then cost deadline misses, which the loop counts, not the bus.
+# re-enable). Late periods then cost deadline misses, which the loop counts, not the bus. The idle is at
+# least OVERRUN_IDLE_SHARE of the late period's own work: where a period costs more than the period, the
+# network threads must still drain the 1 kHz inputs, or they queue in the socket and the loop acts on ever
+# older states (seen: MTM states 0.3 -> 3.2 s old by their stamps within 20 s).
 OVERRUN_IDLE_S = 2e-4
+OVERRUN_IDLE_SHARE = 0.5
 STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the check is "older than", strictly)
 # Config the supervisor may set (app.dashboard.settings_form): the caps at most these hard ones, which the
 # dashboard also enforces; a real MTM renders a few newtons, and the guidance is a cue, not a restraint.
@@ -651,12 +655,13 @@ class GuidanceLoop:
         A period misses its deadline when its work ends more than one period after what started it (the
         MTM state's arrival, or the timer's due time)."""
         timer_s = time.monotonic() + self.period_s
+        last_work_s = 0.0
         while not self.ctx.stop.is_set():
             wait_s = timer_s - time.monotonic()
             if wait_s > 0.0:
                 by_input = self._mtm_arrived.wait(wait_s)
-            else:  # late: still leave the CPU for a moment (see OVERRUN_IDLE_S) before the next period
-                time.sleep(OVERRUN_IDLE_S)
+            else:  # late: still leave the CPU (see OVERRUN_IDLE_S) before the next period
+                time.sleep(max(OVERRUN_IDLE_S, OVERRUN_IDLE_SHARE * last_work_s))
                 by_input = self._mtm_arrived.is_set()
             self._mtm_arrived.clear()
             start_s = time.monotonic()
@@ -669,6 +674,7 @@ class GuidanceLoop:
             else:
                 self.timer_periods += 1
             end_s = time.monotonic()
+            last_work_s = end_s - start_s
             if end_s > due_s + self.period_s:
                 self.deadline_misses += 1
             timer_s = self._next_timer_s(start_s)

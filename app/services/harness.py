@@ -149,7 +149,9 @@ class HeadlessSystem:
             self.publish(key, codec, make())
             if expectation.arrived(every_s):
                 return expectation.wait(0.0)
-        return expectation.wait(0.0)
+        if expectation.arrived(0.0):
+            return expectation.wait(0.0)
+        raise BusTimeout(expectation.key, timeout_s, f"matching message after commands on '{key}'")
 
     def engage_guidance(self, timeout_s: float = 20.0) -> GuidanceState:
         """Send ``guidance_enable`` until the guidance reports itself enabled; that state."""
