@@ -38,6 +38,7 @@ __all__ = [
     "accept_grasp",
     "attempt_grasp",
     "branch_of",
+    "judge_grasp",
 ]
 
 DEFAULT_CAPTURE_POSITION_M = 0.002  # the issue's 2 mm
@@ -184,8 +185,22 @@ def attempt_grasp(
     tolerance: CaptureTolerance | None = None,
 ) -> GraspAttempt:
     """Judge the grasp; if accepted, run the stitch from it on the PSM's own branch."""
+    acceptance, branch = judge_grasp(problem, T_base_needle, T_base_tip, q_psm, tolerance)
+    if branch is None:
+        return GraspAttempt(acceptance, None)
+    return GraspAttempt(acceptance, execute_grasp(problem, acceptance.z_taken, branch=branch))
+
+
+def judge_grasp(
+    problem: GraspProblem,
+    T_base_needle: Array,
+    T_base_tip: Array,
+    q_psm: Array,
+    tolerance: CaptureTolerance | None = None,
+) -> tuple[GraspAcceptance, Branch | None]:
+    """The verdict on a grasp and, if accepted, the IK branch the PSM is on (the stitch is executed on it);
+    the first half of :func:`attempt_grasp`, for a caller that reports the verdict before the stitch runs."""
     acceptance = accept_grasp(problem.manifold, T_base_needle, T_base_tip, tolerance)
     if not acceptance.accepted:
-        return GraspAttempt(acceptance, None)
-    branch = branch_of(problem, acceptance, T_base_needle, np.asarray(q_psm, dtype=float))
-    return GraspAttempt(acceptance, execute_grasp(problem, acceptance.z_taken, branch=branch))
+        return acceptance, None
+    return acceptance, branch_of(problem, acceptance, T_base_needle, np.asarray(q_psm, dtype=float))

@@ -44,7 +44,7 @@ from app.bus.schemas import (
     StitchRefused,
     StitchTrace,
 )
-from app.control.grasp_acceptance import GraspAcceptance, GraspAttempt, accept_grasp, branch_of
+from app.control.grasp_acceptance import GraspAcceptance, GraspAttempt, judge_grasp
 from app.errors import InvalidGraspError, NeedleGuideError
 from app.grasp.cost import Branch as IkBranch
 from app.grasp.cost import CostBatch
@@ -80,7 +80,7 @@ class GraspReferee:
         # See scoring_problem(); seeded with this service's own H, which is what the optimiser minimises unless
         # its configuration changed (building another problem takes seconds on a loaded machine).
         own = (problem.stitch.n_samples, float(1.0 / problem.cost.inv_lambda), float(problem.cost.w_manip))
-        self._scored: tuple[tuple[int, float, float], GraspProblem] | None = (own, problem)
+        self._scored: tuple[tuple[int, float, float], GraspProblem] = (own, problem)
         robot, app = ctx.keys.robot, ctx.keys.app
         psm_cp, needle = (
             FrameChecked(POSE_STAMPED, robot.frame_of(n)) for n in ("psm_measured_cp", "needle_measured_cp")
@@ -229,10 +229,7 @@ class GraspReferee:
         joints: JointStateMsg = self._fresh(self._psm_js, "PSM1/measured_js")  # type: ignore[assignment]
         needle: PoseMsg = self._fresh(self._needle, "needle/measured_cp")  # type: ignore[assignment]
         T_base_needle = transform_inverse(self.problem.stitch.T_world_base) @ needle.to_transform()
-        acceptance = accept_grasp(self.problem.manifold, T_base_needle, tip.to_transform())
-        branch = None
-        if acceptance.accepted:
-            branch = branch_of(self.problem, acceptance, T_base_needle, np.asarray(joints.position, dtype=float))
+        acceptance, branch = judge_grasp(self.problem, T_base_needle, tip.to_transform(), joints.position)
         self._publish_taken(acceptance, branch, user, needle.to_transform())
         if branch is None:
             return GraspAttempt(acceptance, None)
@@ -257,7 +254,7 @@ class GraspReferee:
         if definition is None:
             return self.problem
         key = (definition.samples, definition.joint_limit_lambda, definition.manipulability_weight)
-        if self._scored is None or self._scored[0] != key:
+        if self._scored[0] != key:
             scored = GraspProblem.from_scenario(self.problem.scenario, samples=definition.samples).with_cost(
                 joint_limit_lambda=definition.joint_limit_lambda,
                 manipulability_weight=definition.manipulability_weight,

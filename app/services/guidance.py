@@ -85,7 +85,7 @@ from app.control import (
     validate_gains,
 )
 from app.control.step_response import NOMINAL_Q_MTM_DEG
-from app.control.teleoperation import rotation_angle
+from app.control.teleoperation import DEFAULT_ALIGNMENT_TOLERANCE_RAD, rotation_angle
 from app.errors import NeedleGuideError
 from app.kinematics.se3 import Array, make_transform, matrix_from_quaternion_xyzw
 from app.models import build_mtm_model, load_mtm
@@ -115,9 +115,6 @@ STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the chec
 # dashboard also enforces; a real MTM renders a few newtons, and the guidance is a cue, not a restraint.
 HARD_CAPS = {"force_cap_N": 10.0, "torque_cap_Nm": 0.5}
 SETTABLE = frozenset({"passivity_tank", "teleoperation_scale", *HARD_CAPS})
-
-
-REGISTRATION_WARN_RAD = math.radians(10.0)
 
 
 def _bounded(name: str, value: ConfigValue, upper: float) -> float:
@@ -575,7 +572,7 @@ class GuidanceLoop:
             self.ctx.log.info("registration R_c learned at the first coupling")
             return
         off = rotation_angle(self.mapping.mtm_from_psm(T_psm)[:3, :3].T @ T_mtm[:3, :3])
-        if off > REGISTRATION_WARN_RAD:
+        if off > DEFAULT_ALIGNMENT_TOLERANCE_RAD:  # beyond it the teleoperation would not even follow
             self.ctx.log.warning(
                 "coupled again with the PSM %.1f deg from the orientation the MTM commands (teleoperation "
                 "aligns within 10 deg): the cue pulls to where z* would be once it follows",
