@@ -6,7 +6,7 @@ samples around the playback's position, over :data:`PLAYBACK_S` of wall time (th
 scenario's ``duration_s``, 1-2 s: slowed so the eye can follow the wrist), then the last pose held for
 :data:`HOLD_S`; after that ``frame`` returns None and the scene goes back to the live PSM. The needle moves
 with the jaws: the stitch's path parameter s(t) is the minimum-jerk law the stitch was executed with
-(:func:`app.sim.clik.min_jerk`). Nothing here waits: a tick reads one frame and returns.
+(:func:`app.sim.clik.min_jerk_at`). Nothing here waits: a tick reads one frame and returns.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 from app.bus.schemas import StitchOutcome
 from app.dashboard.errors import DashboardError
 from app.kinematics.se3 import Array
-from app.sim.clik import min_jerk
+from app.sim.clik import min_jerk_at
 
 __all__ = ["HOLD_S", "PLAYBACK_S", "PlaybackFrame", "StitchPlayback", "stitch_flag"]
 
@@ -80,8 +80,8 @@ class StitchPlayback:
             span = self.t_s[index + 1] - self.t_s[index]
             w = 0.0 if span <= 0.0 else (t - self.t_s[index]) / span
             q = (1.0 - w) * self.q[index] + w * self.q[index + 1]
-        s, _ = min_jerk(np.array([t]), self.stitch_duration_s)
-        return PlaybackFrame(index=index, t_s=t, s=float(s[0]), q=q)
+        s, _ = min_jerk_at(t, self.stitch_duration_s)
+        return PlaybackFrame(index=index, t_s=t, s=s, q=q)
 
 
 def stitch_flag(outcome: StitchOutcome) -> str:

@@ -23,12 +23,21 @@ from app.grasp.cost import JointLimits
 from app.kinematics.se3 import Array, orientation_error
 from app.models.pinocchio_models import TOOL_TIP_FRAME
 
-__all__ = ["ClikOptions", "StitchExecution", "clik_joint_velocity", "min_jerk", "run_clik"]
+__all__ = ["ClikOptions", "StitchExecution", "clik_joint_velocity", "min_jerk", "min_jerk_at", "run_clik"]
 
 
 def min_jerk(t: Array, duration_s: float) -> tuple[Array, Array]:
     """Minimum-jerk time law s(t) in [0, 1] and ds/dt."""
     tau = np.clip(t / duration_s, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration_s
+    return s, ds
+
+
+def min_jerk_at(t_s: float, duration_s: float) -> tuple[float, float]:
+    """:func:`min_jerk` at one time, in floats: for per-period callers (the simulated hand every 1 ms), where
+    one-element arrays cost ~10 us a call. Agrees with :func:`min_jerk` to rounding."""
+    tau = min(max(t_s / duration_s, 0.0), 1.0)
     s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
     ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration_s
     return s, ds

@@ -30,6 +30,7 @@ import pinocchio as pin
 
 from app.errors import NeedleGuideError, require_positive_fields
 from app.kinematics.se3 import Array
+from app.sim.clik import min_jerk_at
 
 __all__ = ["HandAction", "HandParameters", "SimulatedOperator"]
 
@@ -90,7 +91,7 @@ class SimulatedOperator:
         once then; the simulator asks every 1 ms period, and this was a third of its step)."""
         if self._at_end is not None and t_s >= self.params.reach_duration_s:
             return self._at_end
-        s, ds = _min_jerk(t_s, self.params.reach_duration_s)
+        s, ds = min_jerk_at(t_s, self.params.reach_duration_s)
         T = np.eye(4)
         T[:3, 3] = self.T_start[:3, 3] + s * (self.T_intended[:3, 3] - self.T_start[:3, 3])
         T[:3, :3] = pin.exp3(s * self._rotvec) @ self.T_start[:3, :3]
@@ -134,13 +135,5 @@ class SimulatedOperator:
         p = self.params
         if self.arrived_at_s is None:
             return p.gripper_open_rad
-        s, _ = _min_jerk(t_s - self.arrived_at_s, p.gripper_close_duration_s)
+        s, _ = min_jerk_at(t_s - self.arrived_at_s, p.gripper_close_duration_s)
         return p.gripper_open_rad + s * (p.gripper_closed_rad - p.gripper_open_rad)
-
-
-def _min_jerk(t_s: float, duration_s: float) -> tuple[float, float]:
-    """:func:`app.sim.clik.min_jerk` for one time, in floats (its one-element arrays cost ~10 us a call)."""
-    tau = min(max(t_s / duration_s, 0.0), 1.0)
-    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration_s
-    return s, ds

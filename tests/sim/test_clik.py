@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.optimiser import projected_gradient_descent
-from app.sim.clik import min_jerk
+from app.sim.clik import min_jerk, min_jerk_at
 from app.sim.stitch_execution import execute_grasp
 
 
@@ -15,6 +15,15 @@ def test_min_jerk_law() -> None:
     assert s[0] == 0 and s[-1] == 1
     assert ds.max() * 2.0 == np.float64(1.875)
     np.testing.assert_allclose(np.gradient(s, t)[5:-5], ds[5:-5], atol=1e-5)
+
+
+def test_min_jerk_at_one_time_is_the_same_law() -> None:
+    t = np.linspace(-0.5, 2.5, 3001)  # before, during and after the 2 s law
+    s, ds = min_jerk(t, 2.0)
+    at = np.array([min_jerk_at(float(ti), 2.0) for ti in t])
+    np.testing.assert_allclose(at[:, 0], s, rtol=0.0, atol=1e-14)
+    np.testing.assert_allclose(at[:, 1], ds, rtol=0.0, atol=1e-14)
+    assert min_jerk_at(-1.0, 2.0) == (0.0, 0.0) and min_jerk_at(3.0, 2.0) == (1.0, 0.0)
 
 
 def test_feasible_grasp_is_tracked_without_saturation(port) -> None:
