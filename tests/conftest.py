@@ -2,12 +2,25 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
 from app.grasp import GraspProblem
 from app.kinematics import PsmKinematics
 from app.models import build_psm_model, load_psm
+
+# The service processes the tests start (and the campaign rigs) run the robot streams and the guidance
+# loop at 250 Hz unless the environment says otherwise: the CI machines are two slow shared cores (a
+# simulated period 0.2-0.4 ms, `python -m app.sim.step_bench`) that also run the other test worker, and at
+# 1 kHz the real-time services alone fill them and starve the grasp service, the front door and the
+# browser. What these tests check (messages, faults, records, pages) does not depend on the rate; the
+# 1 kHz loop is measured by `needleguide bench bus` and tested where it is named (tests/services).
+# `NEEDLEGUIDE_STATE_RATE_HZ=1000 NEEDLEGUIDE_GUIDANCE_RATE_HZ=1000 python -m pytest` runs them at 1 kHz.
+TEST_ROBOT_RATE_HZ = "250"
+for _rate in ("NEEDLEGUIDE_STATE_RATE_HZ", "NEEDLEGUIDE_GUIDANCE_RATE_HZ"):
+    os.environ.setdefault(_rate, TEST_ROBOT_RATE_HZ)
 
 
 @pytest.fixture(scope="session")
@@ -48,6 +61,8 @@ def random_q(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 _SYSTEM_DIRS = ("services", "api", "dashboard", "browser", "campaign")
+# Timed streams outside those rooms: beside a whole system's real-time processes they would be starved.
+_SYSTEM_TESTS = ("tests/bus/test_pubsub.py::test_one_kilohertz_stream_loses_nothing",)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -55,5 +70,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     systems at once on a 2-core machine starve each other's 1 kHz loops; the pure tests fill the other."""
     for item in items:
         parts = item.path.parts
-        if "tests" in parts and parts[parts.index("tests") + 1] in _SYSTEM_DIRS:
+        in_room = "tests" in parts and parts[parts.index("tests") + 1] in _SYSTEM_DIRS
+        if in_room or any(item.nodeid.endswith(name) for name in _SYSTEM_TESTS):
             item.add_marker(pytest.mark.xdist_group("system"))

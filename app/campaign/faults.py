@@ -42,9 +42,9 @@ LATCH_CHECK_S = 1.0  # [s] of fresh MTM state during which the tripped guidance 
 ARM_ATTEMPTS = 8  # a loaded machine may trip the 3-period watchdog on its own before the fault; then retry
 
 
-def _trip_rule(opts: RigOptions, guidance_rate_hz: float = 1000.0) -> float:
+def _trip_rule(opts: RigOptions) -> float:
     """Largest allowed ``periods_after_first_missing``: the limit plus one guidance period of detection."""
-    return opts.stale_periods + opts.state_rate_hz / guidance_rate_hz
+    return opts.stale_periods + opts.state_rate_hz / opts.guidance_rate_hz
 
 
 def _record_trip(result: ItemResult, prefix: str, trip: TripFigures | None, opts: RigOptions, t_fault: float) -> bool:

@@ -42,10 +42,12 @@ EVENT_TIMEOUT_S = 30.0
 
 @dataclass(frozen=True)
 class RigOptions:
-    """What to run. ``state_rate_hz``/``stale_periods`` are the simulator's MTM rate and the watchdog's limit."""
+    """What to run. ``state_rate_hz``/``stale_periods`` are the simulator's MTM rate and the watchdog's limit;
+    the rates default to the Settings' (1 kHz, or ``NEEDLEGUIDE_STATE_RATE_HZ``/``NEEDLEGUIDE_GUIDANCE_RATE_HZ``)."""
 
     scenario: str = "sh26-port"
-    state_rate_hz: float = 1000.0
+    state_rate_hz: float = field(default_factory=lambda: Settings().state_rate_hz)
+    guidance_rate_hz: float = field(default_factory=lambda: Settings().guidance_rate_hz)
     stale_periods: int = 3
     guidance_mode: str = "servo_jf"
     services: tuple[str, ...] = ("sim", "optimiser", "guidance", "grasp")
@@ -286,6 +288,7 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
     settings = Settings(
         scenario=opts.scenario,
         state_rate_hz=opts.state_rate_hz,
+        guidance_rate_hz=opts.guidance_rate_hz,
         stale_periods=opts.stale_periods,
         guidance_mode=opts.guidance_mode,
     )

@@ -1,8 +1,9 @@
 """Issue 6, faults 1-4 and 6 (short versions), each against the real system with a guided grasp under way.
 
-The driver's faults run its MTM state at 500 Hz (the watchdog's 3 periods are then 6 ms, which a loaded CI
-machine holds more often than 3 ms; ``needleguide campaign`` measures 1 kHz). The safety properties are
-asserted in periods counted from the messages' stamps; everything else measured is printed.
+The rigs run the robot streams and the guidance at the tests' rate (250 Hz, tests/conftest.py: the
+watchdog's 3 periods are then 12 ms, which a loaded CI machine holds where it does not hold 3 ms;
+``needleguide campaign`` measures 1 kHz). The safety properties are asserted in periods counted from the
+messages' stamps; everything else measured is printed.
 """
 
 from __future__ import annotations
@@ -12,9 +13,8 @@ import json
 from app.campaign import faults
 from app.campaign.results import ItemResult
 from app.campaign.rig import RigOptions
-from app.campaign.runner import SHORT_RATE_HZ
 
-DRIVER = RigOptions(state_rate_hz=SHORT_RATE_HZ)
+DRIVER = RigOptions()
 
 
 def _show(result: ItemResult) -> None:

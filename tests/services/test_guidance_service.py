@@ -61,6 +61,7 @@ APP = AppKeys()
 # three periods are then 15 ms, which this loaded 2-core test machine holds without tripping on its own.
 # The 1 kHz case is measured by `needleguide bench bus`.
 STATE_RATE_HZ = 200.0
+GUIDANCE_RATE_HZ = 1000.0  # this test's loop runs at the product's rate, whatever tests/conftest.py sets
 PERIOD_S = 1.0 / STATE_RATE_HZ
 CAP_N = EPISODE_SAFETY.force_cap_N
 Q_MTM = np.radians(np.array(NOMINAL_Q_MTM_DEG))
@@ -288,7 +289,11 @@ def rig(endpoint: str, client: zenoh.Session, tmp_path_factory: pytest.TempPathF
         name: declare_publisher(client, APP.command(name), CommandCodec(APP), qos=EVENT)
         for name in ("guidance_enable", "gains")
     }
-    rates = {"NEEDLEGUIDE_STATE_RATE_HZ": str(STATE_RATE_HZ), "NEEDLEGUIDE_PSM_STATE_RATE_HZ": str(STATE_RATE_HZ)}
+    rates = {
+        "NEEDLEGUIDE_STATE_RATE_HZ": str(STATE_RATE_HZ),
+        "NEEDLEGUIDE_PSM_STATE_RATE_HZ": str(STATE_RATE_HZ),
+        "NEEDLEGUIDE_GUIDANCE_RATE_HZ": str(GUIDANCE_RATE_HZ),
+    }
     service = ServiceProcess("guidance", endpoint, tmp_path_factory.mktemp("guidance"), env=rates)
     law = CartesianImpedance(build_mtm_model(load_mtm()), gains=EPISODE_GAINS, q_rest_mtm=Q_MTM)
     rig = Rig(client, player, service, states, efforts, holds, frees, optimum_pub, command_pub, law)
