@@ -21,6 +21,7 @@ from app.models import build_psm_model, load_psm
 TEST_ROBOT_RATE_HZ = "250"
 for _rate in ("NEEDLEGUIDE_STATE_RATE_HZ", "NEEDLEGUIDE_GUIDANCE_RATE_HZ"):
     os.environ.setdefault(_rate, TEST_ROBOT_RATE_HZ)
+os.environ.setdefault("NEEDLEGUIDE_REALTIME", "false")
 
 
 @pytest.fixture(scope="session")

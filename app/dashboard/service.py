@@ -521,16 +521,18 @@ def main(
     settings: Settings | None = None,
     *,
     port: int | None = None,
-    rate_hz: float = DEFAULT_RATE_HZ,
+    rate_hz: float | None = None,
     on_ready: Callable[[Dashboard], None] | None = None,
 ) -> int:
-    """Run the dashboard service until SIGINT/SIGTERM (or ``ctx.stop``); ``on_ready`` gets the Dashboard."""
+    """Run the dashboard service until SIGINT/SIGTERM (or ``ctx.stop``); ``on_ready`` gets the Dashboard.
+    ``port`` and ``rate_hz`` default to the settings' ``dashboard_port`` and ``dashboard_rate_hz``."""
     settings = settings or Settings()
     chosen = settings.dashboard_port if port is None else port
+    tick_hz = settings.dashboard_rate_hz if rate_hz is None else rate_hz
     return run_service(
         "dashboard",
         settings,
-        lambda ctx: _body(ctx, port=chosen, rate_hz=rate_hz, on_ready=on_ready),
+        lambda ctx: _body(ctx, port=chosen, rate_hz=tick_hz, on_ready=on_ready),
     )
 
 

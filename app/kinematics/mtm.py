@@ -169,6 +169,17 @@ class MtmKinematics:
             Jdot_qdot_tip=acc.vector.copy(),
         )
 
+    def tip_pose_twist(self, q_mtm: ArrayLike, qd_mtm: ArrayLike) -> tuple[Array, Array]:
+        """T_base_tip (4x4) and the tip twist J qdot [m/s, rad/s] (base axes), without the Jacobian and the
+        acceleration :meth:`tip_state` also computes (the simulator's per-period need)."""
+        q = self._check(q_mtm, "q_mtm")
+        qd = self._check(qd_mtm, "qd_mtm")
+        model, data, fid = self.model, self.data, self.frame_id
+        pin.forwardKinematics(model, data, q, qd)
+        placement = pin.updateFramePlacement(model, data, fid)
+        twist = pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        return placement.homogeneous.copy(), twist.vector.copy()
+
     def analytic_state(self, tip: MtmTipState, T_base_target: Array) -> AnalyticTipState:
         """e, e_dot, J_A and dJ_A/dt qdot for the representation of the module docstring."""
         error = pose_error(tip.T_base_tip, T_base_target)

@@ -86,6 +86,13 @@ class Settings(BaseSettings):
         '{"psm_measured_cp": "PSM1_base"}), where the robot differs from the defaults (app.bus.keys '
         "RobotKeys.frame_of; the dvrk profile adds DVRK_FRAMES)",
     )
+    dashboard_rate_hz: float = Field(
+        default=60.0,
+        ge=30.0,
+        le=240.0,
+        description="scene updates per second the dashboard sends each browser (app.dashboard.service "
+        "DEFAULT_RATE_HZ); a slow machine's software-rendered browser keeps up with 30 where it falls behind 60",
+    )
     dashboard_port: int = Field(
         default=8080, ge=1, le=65535, description="port of the 3D dashboard (viser) on 127.0.0.1 the front door proxies"
     )

@@ -304,8 +304,7 @@ class SimulatedDvrk:
             self._effort = self.gravity()
             self.plant.command_efforts(self._effort)
         self.plant.step(self._wrench_hand_world)
-        tip = self.kin.tip_state(self.plant.q_mtm, self.plant.qd_mtm)
-        self._T_mtm, self._twist_mtm = tip.T_base_tip, tip.twist_tip
+        self._T_mtm, self._twist_mtm = self.kin.tip_pose_twist(self.plant.q_mtm, self.plant.qd_mtm)
         phase = self._steps % self.psm_every
         self._steps += 1
         if phase == 0:

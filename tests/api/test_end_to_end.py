@@ -29,14 +29,14 @@ GAINS = {
 
 @pytest.fixture(scope="module")
 def system() -> Iterator[HeadlessSystem]:
-    # 20 periods of watchdog slack: the loaded 2-core machine, as in tests/services/test_end_to_end.py.
-    with HeadlessSystem(Settings(scenario="sh26-port", stale_periods=20)) as running:
+    # 5 periods (20 ms at the tests' 250 Hz) of watchdog slack, as in tests/services/test_end_to_end.py.
+    with HeadlessSystem(Settings(scenario="sh26-port", stale_periods=5)) as running:
         yield running
 
 
 @pytest.fixture(scope="module")
 def live(system: HeadlessSystem, tmp_path_factory: pytest.TempPathFactory) -> Iterator[FrontDoor]:
-    # The verdict waits on the grasp service, which shares two cores with the 1 kHz services (real-time):
+    # The verdict waits on the grasp service, which shares two cores with the real-time services:
     # 20 s, not the default 5, on a loaded machine.
     api = api_settings(Path(tmp_path_factory.mktemp("live")), accept_timeout_s=20.0)
     with serve(system.settings, api) as door:

@@ -253,9 +253,10 @@ def test_let_go_releases_the_master(
         owner = panel.client.client_id
         client.gizmo(GIZMO_NAMES["hand"], owner, phase="start")
         wait_until(lambda: dash.drive.coupling is not None, 5.0, "holding the master")
+        held = len(hands.messages())  # a release published before the hold (the idle hand) does not count
         client.gui_update(panel.inputs["let_go"]._impl.uuid, value=True)
-        wait_until(lambda: any(h.mtm_pose is None and h.z is None for h in hands.messages()), 5.0, "the release")
-        assert dash.drive.coupling is None and dash.drive.T_world_hand is None
+        wait_until(lambda: any(h.mtm_pose is None and h.z is None for h in hands.messages()[held:]), 5.0, "the release")
+        wait_until(lambda: dash.drive.coupling is None and dash.drive.T_world_hand is None, 5.0, "the hand let go")
 
 
 def test_scene_rate_with_five_viewers_while_one_drags(

@@ -111,6 +111,17 @@ def test_dJ_qdot_agrees_with_pinocchio_time_variation(mtm_kin: MtmKinematics) ->
     np.testing.assert_allclose(tip.Jdot_qdot_tip[3:], (dJ @ qd)[3:], atol=1e-10)
 
 
+def test_pose_and_twist_alone_agree_with_the_full_tip_state(mtm_kin: MtmKinematics, rng: np.random.Generator) -> None:
+    """The simulator's cheaper per-period call gives the same pose and J qdot as the full state."""
+    for _ in range(20):
+        q, qd = _random_q(mtm_kin, rng), rng.uniform(-2.0, 2.0, 7)
+        full = mtm_kin.tip_state(q, qd)
+        T, twist = mtm_kin.tip_pose_twist(q, qd)
+        np.testing.assert_allclose(T, full.T_base_tip, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(twist, full.twist_tip, rtol=0, atol=1e-12)
+        assert np.linalg.norm(twist) > 0.0  # a moving arm: the comparison is not of two zeros
+
+
 def test_rotvec_jacobian_inverse_maps_angular_velocity_to_phi_dot() -> None:
     rng = np.random.default_rng(5)
     for angle in (1e-4, 0.05, 0.5, 2.0):

@@ -29,9 +29,10 @@ def _example() -> ModuleType:
 
 
 def test_a_guided_grasp_end_to_end() -> None:
-    # 20 periods (20 ms, below the dVRK's 30 ms hardware watchdog): the loaded CI machine cannot hold
-    # a 3 ms watchdog on a Python simulator; the 3-period default is tested in test_guidance_service.
-    settings = Settings(scenario="sh26-port", stale_periods=20)
+    # 5 periods of the tests' 250 Hz (tests/conftest.py): 20 ms, below the dVRK's 30 ms hardware watchdog;
+    # the loaded CI machine cannot hold a 3 ms watchdog on a Python simulator; the 3-period default at 1 kHz
+    # is tested in test_guidance_service.
+    settings = Settings(scenario="sh26-port", stale_periods=5)
     with HeadlessSystem(settings) as system:
         result = _example().main(system.endpoint, timeout_s=120.0)
     # The optimiser's z* is the global optimum of the scenario, computed here independently.
