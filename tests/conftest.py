@@ -21,6 +21,11 @@ from app.models import build_psm_model, load_psm
 TEST_ROBOT_RATE_HZ = "250"
 for _rate in ("NEEDLEGUIDE_STATE_RATE_HZ", "NEEDLEGUIDE_GUIDANCE_RATE_HZ"):
     os.environ.setdefault(_rate, TEST_ROBOT_RATE_HZ)
+# And without SCHED_FIFO: the simulator's MTM plant steps at 1 kHz whatever the stream's rate (~60 % of a CPU
+# here, with ~20 % of the CPUs stolen by the host), and a real-time process that runs late back to back never
+# yields, so the default-priority processes beside it (the grasp service, the front door, Chromium) got no
+# CPU for seconds. The placement itself is tested in tests/services/test_service_process.py; the bench
+# (`needleguide bench bus`) runs real-time. `NEEDLEGUIDE_REALTIME=true` runs the tests real-time.
 os.environ.setdefault("NEEDLEGUIDE_REALTIME", "false")
 
 

@@ -48,6 +48,7 @@ class RigOptions:
     scenario: str = "sh26-port"
     state_rate_hz: float = field(default_factory=lambda: Settings().state_rate_hz)
     guidance_rate_hz: float = field(default_factory=lambda: Settings().guidance_rate_hz)
+    realtime: bool = field(default_factory=lambda: Settings().realtime)  # SCHED_FIFO for sim and guidance
     stale_periods: int = 3
     guidance_mode: str = "servo_jf"
     services: tuple[str, ...] = ("sim", "optimiser", "guidance", "grasp")
@@ -289,6 +290,7 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
         scenario=opts.scenario,
         state_rate_hz=opts.state_rate_hz,
         guidance_rate_hz=opts.guidance_rate_hz,
+        realtime=opts.realtime,
         stale_periods=opts.stale_periods,
         guidance_mode=opts.guidance_mode,
     )

@@ -74,6 +74,7 @@ from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 __all__ = ["DEFAULT_RATE_HZ", "Dashboard", "TickStats", "main"]
 
 DEFAULT_RATE_HZ = 60.0  # scene updates per second (the issue asks for >= 30 with five viewers)
+MIN_RATE_HZ, MAX_RATE_HZ = 10.0, 240.0  # below 30 only for slow browsers (software rendering on loaded CPUs)
 CONFIG_TIMEOUT_S = 3.0  # a service's answer to a settings change from the panel [s]
 GUIDANCE_SILENT_S = 0.5  # no guidance state for this long: the panel says so and no force is drawn
 HEATMAP_PERIOD_S = 0.2  # the 2-D map is re-encoded as an image at most 5 times a second
@@ -96,8 +97,8 @@ class Dashboard:
     """The viser server, its scene, its per-client panels and the bus subscriptions of one process."""
 
     def __init__(self, ctx: ServiceContext, *, port: int, rate_hz: float = DEFAULT_RATE_HZ) -> None:
-        if not 30.0 <= rate_hz <= 240.0:
-            raise DashboardError(f"rate_hz must be in [30, 240], got {rate_hz}")
+        if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
+            raise DashboardError(f"rate_hz must be in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], got {rate_hz}")
         self.ctx = ctx
         self.period_s = 1.0 / rate_hz
         self.stats = TickStats()

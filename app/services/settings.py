@@ -88,10 +88,10 @@ class Settings(BaseSettings):
     )
     dashboard_rate_hz: float = Field(
         default=60.0,
-        ge=30.0,
+        ge=10.0,
         le=240.0,
         description="scene updates per second the dashboard sends each browser (app.dashboard.service "
-        "DEFAULT_RATE_HZ); a slow machine's software-rendered browser keeps up with 30 where it falls behind 60",
+        "DEFAULT_RATE_HZ; 30 or more for five viewers); below 30 for software-rendered browsers on loaded CPUs",
     )
     dashboard_port: int = Field(
         default=8080, ge=1, le=65535, description="port of the 3D dashboard (viser) on 127.0.0.1 the front door proxies"

@@ -73,10 +73,10 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningSystem]:
         "NEEDLEGUIDE_API_RECORDINGS_DIR": str(tmp / "recordings"),
     }
     # The robot streams at the tests' 250 Hz (tests/conftest.py): these tests are about the pages, the front
-    # door and the records; 5 periods of watchdog slack (20 ms). The scene at 30 updates a second: at 60, the
+    # door and the records; 5 periods of watchdog slack (20 ms). The scene at 10 updates a second: at 60, the
     # software-rendered page on two loaded cores fell behind the messages and never drew a frame (screenshots
-    # and the panel's buttons timed out after 120 s).
-    settings = Settings(scenario="sh26-port", stale_periods=5, dashboard_port=free_tcp_port(), dashboard_rate_hz=30.0)
+    # and the panel's buttons timed out after 120 s); at 30, two of the five tests still did in CI.
+    settings = Settings(scenario="sh26-port", stale_periods=5, dashboard_port=free_tcp_port(), dashboard_rate_hz=10.0)
     bus = HeadlessSystem(settings, services=services_for(settings, headless=False), extra_env=env)
     try:
         bus.start(timeout_s=START_TIMEOUT_S)
