@@ -87,3 +87,14 @@ def test_the_reaction_ends_when_the_zeroing_period_started_not_when_its_state_we
     assert trip is not None
     assert trip.periods_after_first_missing == pytest.approx(3.3, abs=1e-6)
     assert trip.periods_after_first_missing_to_publish == pytest.approx(5.3, abs=1e-6)
+
+
+@pytest.mark.parametrize(("realtime", "allowed"), [(True, 4.0), (False, 5.0)])
+def test_the_trip_rule_allows_one_more_period_of_wake_up_only_off_real_time(realtime: bool, allowed: float) -> None:
+    from app.campaign.faults import _trip_rule
+    from app.campaign.rig import RigOptions
+
+    opts = RigOptions(state_rate_hz=250.0, guidance_rate_hz=250.0, stale_periods=3, realtime=realtime)
+    assert _trip_rule(opts) == allowed
+    # A guidance loop 4x the MTM rate sees a stale input within a quarter MTM period.
+    assert _trip_rule(RigOptions(state_rate_hz=250.0, guidance_rate_hz=1000.0, realtime=True)) == 3.25

@@ -104,3 +104,12 @@ def test_the_teleoperation_registration_is_a_unit_quaternion_or_learned() -> Non
     for bad in ((0.0, 0.0, 0.0, 2.0), (float("nan"), 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0)):
         with pytest.raises(ValidationError, match="unit quaternion"):
             Settings(teleoperation_registration_xyzw=bad)
+
+
+def test_the_dashboard_rate_is_a_setting_within_its_bounds() -> None:
+    from app.dashboard.service import MAX_RATE_HZ, MIN_RATE_HZ
+
+    assert Settings(dashboard_rate_hz=MIN_RATE_HZ).dashboard_rate_hz == MIN_RATE_HZ
+    for bad in (MIN_RATE_HZ - 1.0, MAX_RATE_HZ + 1.0, float("nan")):
+        with pytest.raises(ValidationError, match="dashboard_rate_hz"):
+            Settings(dashboard_rate_hz=bad)
