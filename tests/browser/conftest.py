@@ -55,5 +55,5 @@ def context(chromium: Any) -> Iterator[Any]:
 def screenshot(page: Any, name: str) -> Path:
     """Save a full-page screenshot as a test artifact and return its path."""
     path = artifacts_dir() / f"{name}.png"
-    page.screenshot(path=str(path), timeout=120_000)
+    page.screenshot(path=str(path), timeout=300_000)  # the page timeout of tests/browser/test_views.py
     return path

@@ -29,7 +29,7 @@ from app.services.settings import Settings
 from tests.browser.conftest import artifacts_dir, screenshot
 
 START_TIMEOUT_S = 180.0  # seven processes importing numpy, Pinocchio and numba on two loaded cores
-PAGE_TIMEOUT_MS = 120_000  # software WebGL at load 10: the first frames of the scene took 30-42 s
+PAGE_TIMEOUT_MS = 300_000  # software WebGL at load 10: the first frames took 30-42 s, on the slow CI kind > 120 s
 VISER_LOADER_EVAL = "uncaught: Evaluating a string as JavaScript violates the following Content Security Policy"
 STITCH_PLAYED = re.compile(r"Run stitch from z = .*\(played\): (clear: min margin|joint-limit|near-singular)")
 MAX_ACCEPTS = 3  # the grasp service refuses a tool outside the capture tolerance; settle and try again
