@@ -116,7 +116,8 @@ def test_charts_receive_force_cost_and_stitch_data(live: tuple[HeadlessSystem, D
                 trace=TRACE,
             )
         )
-        wait_until(lambda: plots.redraws["joints"] > redraws["joints"], 10.0, "the stitch charts")
+        # the tick thread draws the joint chart, then the speed chart: wait for the last of the two
+        wait_until(lambda: plots.redraws["speeds"] > redraws["speeds"], 10.0, "the stitch charts")
         data = plots.joint_plot.data
         assert len(data) == 9 and np.allclose(data[2], [0.5, 0.25, 0.0])  # q2 from mid-range to its lower limit
         assert np.all(data[7] == 0.0) and np.all(data[8] == 1.0)  # the limits
