@@ -7,7 +7,7 @@ COPY app ./app
 COPY robots ./robots
 RUN pip install --no-cache-dir -e . \
     && useradd --system --uid 10001 needleguide \
-    && python -c "from app.grasp import GraspProblem; GraspProblem.from_name('paper-exp1').cost.evaluate([0.0, 0.0], grad=True)"
+    && python -m app.precompile
 USER needleguide
 ENTRYPOINT ["needleguide"]
 CMD ["--help"]

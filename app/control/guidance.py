@@ -22,7 +22,7 @@ import numpy as np
 
 from app.control.impedance import CartesianImpedance
 from app.control.passivity import EnergyTank
-from app.control.safety import DEFAULT_CONTROL_PERIOD_S, SafetyLimits, WrenchSafetyFilter, WrenchStatus
+from app.control.safety import DEFAULT_CONTROL_PERIOD_S, SafetyLimits, WrenchSafetyFilter, WrenchStatus, all_finite
 from app.kinematics.mtm import wrench_body_from_world
 from app.kinematics.se3 import Array
 
@@ -45,7 +45,7 @@ class GuidanceCommand:
 
 
 def _finite(*arrays: Array) -> bool:
-    return all(bool(np.isfinite(np.asarray(a, dtype=float)).all()) for a in arrays)
+    return all(all_finite(np.asarray(a, dtype=float)) for a in arrays)
 
 
 class GuidanceController:
@@ -65,6 +65,17 @@ class GuidanceController:
         self.safety = WrenchSafetyFilter(limits)
         self.tank = tank
         self.dt_s = dt_s
+
+    def warm_up(self, q_mtm: Array) -> None:
+        """Run the compiled parts of the law and the filter once at ``q_mtm`` (numba compiles them, or loads
+        them from its disk cache, at the first call: seconds on a slow machine, which a 1 kHz loop must not
+        spend in its first period). Leaves the filter and the tank as they were."""
+        q = np.asarray(q_mtm, dtype=float)
+        T = self.law.kinematics.tip_pose(q)
+        raw = self.law.guidance_wrench(q, np.zeros_like(q), T)
+        WrenchSafetyFilter(self.safety.limits).apply(raw.wrench_guidance_world, input_stamp_s=0.0, now_s=0.0)
+        self.law.joint_efforts(q, np.zeros_like(q), T, wrench_guidance_world=np.zeros(6), wrench_hand_world=np.zeros(6))
+        _finite(q, T)
 
     def _tank_within_caps(self, wrench_world: Array, twist_world: Array) -> Array:
         """The tank's wrench, its force and torque norms limited to the caps again: the tank's local damper

@@ -22,16 +22,18 @@ so self-motion is damped without touching the task dynamics.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cache
 
+import numba as nb
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from app.control.errors import InvalidGuidanceInput
 from app.control.gains import ImpedanceGains
-from app.kinematics.mtm import AnalyticTipState, MtmKinematics, MtmTipState
+from app.kinematics.mtm import AnalyticTipState, MtmKinematics, MtmTipState, wrench_to_analytic_in
 from app.kinematics.se3 import Array
 
 __all__ = ["CartesianImpedance", "ImpedanceStep", "NullSpaceGains", "damped_pseudo_inverse", "symmetric_from_upper"]
@@ -45,13 +47,138 @@ class NullSpaceGains:
     damping_1_per_s: float = 4.0
 
 
-def damped_pseudo_inverse(J: Array, *, singular_value_threshold: float, max_damping: float) -> Array:
-    """J^T (J J^T + lambda² I)^{-1} with lambda² = max_damping² (1 - (s_min/s_0)²) when s_min < s_0, else 0."""
-    s_min = float(np.linalg.svd(J, compute_uv=False)[-1])
-    JJt = J @ J.T
+_jit = nb.njit(cache=True, fastmath=False, nogil=True)
+_JACOBI_SWEEPS = 60  # cyclic Jacobi converges quadratically: a 6x6 takes 5-8 sweeps; this only bounds it
+
+
+@_jit
+def smallest_eigenvalue(A_in: Array) -> float:
+    """Smallest eigenvalue of a symmetric matrix by cyclic Jacobi rotations (accurate for small n)."""
+    A = A_in.copy()
+    n = A.shape[0]
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale += A[i, j] * A[i, j]
+    for _ in range(_JACOBI_SWEEPS):
+        off = 0.0
+        for p in range(n):
+            for q in range(p + 1, n):
+                off += A[p, q] * A[p, q]
+        if off <= 1e-36 * scale:
+            break
+        for p in range(n):
+            for q in range(p + 1, n):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):  # A P
+                    akp, akq = A[k, p], A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(n):  # P^T (A P)
+                    apk, aqk = A[p, k], A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
+                A[p, q] = 0.0
+                A[q, p] = 0.0
+    lowest = A[0, 0]
+    for i in range(1, n):
+        lowest = min(lowest, A[i, i])
+    return lowest
+
+
+@_jit
+def damped_pseudo_inverse(J: Array, singular_value_threshold: float, max_damping: float) -> Array:
+    """J^T (J J^T + lambda² I)^{-1} with lambda² = max_damping² (1 - (s_min/s_0)²) when s_min < s_0, else 0.
+
+    s_min² is the smallest eigenvalue of J J^T (Jacobi), the inverse a Cholesky solve (J J^T + lambda² I is
+    positive definite wherever the formula is used)."""
+    m, n = J.shape
+    A = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i, m):
+            acc = 0.0
+            for k in range(n):
+                acc += J[i, k] * J[j, k]
+            A[i, j] = acc
+            A[j, i] = acc
+    s_min = math.sqrt(max(smallest_eigenvalue(A), 0.0))
     if s_min < singular_value_threshold:  # undamped, adding 0 I would change no bit: skipped
-        JJt = JJt + max_damping**2 * (1.0 - (s_min / singular_value_threshold) ** 2) * np.eye(J.shape[0])
-    return J.T @ np.linalg.inv(JJt)
+        damping = max_damping**2 * (1.0 - (s_min / singular_value_threshold) ** 2)
+        for i in range(m):
+            A[i, i] += damping
+    L = np.zeros((m, m))  # A = L L^T
+    for j in range(m):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        L[j, j] = math.sqrt(d)
+        for i in range(j + 1, m):
+            acc = A[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / L[j, j]
+    out = np.empty((n, m))  # (A^{-1} J)^T, a column of J at a time
+    y = np.empty(m)
+    for c in range(n):
+        for i in range(m):
+            acc = J[i, c]
+            for k in range(i):
+                acc -= L[i, k] * y[k]
+            y[i] = acc / L[i, i]
+        for i in range(m - 1, -1, -1):
+            acc = y[i]
+            for k in range(i + 1, m):
+                acc -= L[k, i] * out[c, k]
+            out[c, i] = acc / L[i, i]
+    return out
+
+
+@_jit
+def _matvec(A: Array, x: Array) -> Array:
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            out[i] += A[i, k] * x[k]
+    return out
+
+
+@_jit
+def _eq20_efforts(
+    J_A: Array, JAdot_qdot: Array, E: Array, J_tip: Array, w_g_A: Array, w_h: Array, mass: Array,
+    q: Array, qd: Array, q_rest: Array, k0: float, d0: float, s_threshold: float, max_damping: float,
+    M_upper: Array, nle: Array, friction: Array,
+) -> Array:  # fmt: skip
+    """tau of eq. (20) with v of eq. (21) and the null-space posture term (module docstring)."""
+    w_h_A = wrench_to_analytic_in(E, w_h)
+    P = damped_pseudo_inverse(J_A, s_threshold, max_damping)
+    n = J_A.shape[1]
+    r = np.empty(6)
+    for i in range(6):
+        r[i] = (w_g_A[i] + w_h_A[i]) / mass[i] - JAdot_qdot[i]
+    v = _matvec(P, r)
+    v0 = np.empty(n)
+    for k in range(n):
+        v0[k] = k0 * (q_rest[k] - q[k]) - d0 * qd[k]
+    back = _matvec(P, _matvec(J_A, v0))
+    for k in range(n):
+        v[k] += v0[k] - back[k]
+    tau = np.empty(n)
+    for i in range(n):
+        acc = nle[i] + friction[i] * qd[i]
+        for k in range(n):
+            acc += (M_upper[i, k] if k >= i else M_upper[k, i]) * v[k]  # crba fills only the upper triangle
+        for k in range(6):
+            acc -= J_tip[k, i] * w_h[k]
+        tau[i] = acc
+    return tau
 
 
 def symmetric_from_upper(M: Array) -> Array:
@@ -149,17 +276,14 @@ class CartesianImpedance:
             w_g = np.asarray(wrench_guidance_world, dtype=float)
             w_g_A = analytic.wrench_to_analytic(w_g)
         w_h = np.zeros(6) if wrench_hand_world is None else np.asarray(wrench_hand_world, dtype=float)
-        a_A = (w_g_A + analytic.wrench_to_analytic(w_h)) / self.gains.mass
-        J_pinv = damped_pseudo_inverse(
-            analytic.J_A, singular_value_threshold=self.singular_value_threshold, max_damping=self.max_damping
-        )
-        v = J_pinv @ (a_A - analytic.JAdot_qdot)
         q_rest = q if self.q_rest_mtm is None else self.q_rest_mtm
-        v0 = self.null_space.stiffness_1_per_s2 * (q_rest - q) - self.null_space.damping_1_per_s * qd
-        v += v0 - J_pinv @ (analytic.J_A @ v0)
-        M = symmetric_from_upper(pin.crba(self.model, self.data, q))
+        M = pin.crba(self.model, self.data, q)  # upper triangle
         nle = pin.nonLinearEffects(self.model, self.data, q, qd)  # C q' + g
-        tau = M @ v + nle + self.friction * qd - tip.J_tip.T @ w_h
+        tau = _eq20_efforts(
+            analytic.J_A, analytic.JAdot_qdot, analytic.E, tip.J_tip, w_g_A, w_h, self.gains.mass, q, qd, q_rest,
+            self.null_space.stiffness_1_per_s2, self.null_space.damping_1_per_s, self.singular_value_threshold,
+            self.max_damping, M, nle, self.friction,
+        )  # fmt: skip
         return ImpedanceStep(analytic=analytic, tip=tip, wrench_guidance_world=w_g, efforts_mtm_Nm=tau)
 
     def gravity_efforts(self, q_mtm: ArrayLike) -> Array:

@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
+import numba as nb
 import numpy as np
 
 from app.control.errors import InvalidGain, InvalidLimit
@@ -70,11 +71,38 @@ class SafeWrench:
     status: WrenchStatus
 
 
-def _limit_norm(vector: Array, bound: float) -> tuple[Array, bool]:
-    norm = math.sqrt(vector.dot(vector))  # np.linalg.norm's own sum for a real vector, without its overhead
+_jit = nb.njit(cache=True, fastmath=False, nogil=True)
+
+
+def all_finite(values: Array) -> bool:
+    """Every entry finite (no NaN, no infinity), for an array of any shape. Not compiled: numba compiles
+    one variant per layout and writability, and decoded messages come read-only, so a variant first met in
+    the 1 kHz loop would compile there."""
+    return bool(np.isfinite(values).all())
+
+
+@_jit
+def _limited(x0: float, x1: float, x2: float, bound: float) -> tuple[float, float, float, bool]:
+    norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
     if norm <= bound:
-        return vector, False
-    return vector * (bound / norm), True
+        return x0, x1, x2, False
+    k = bound / norm
+    return x0 * k, x1 * k, x2 * k, True
+
+
+@_jit
+def _cap_and_rate(
+    w: Array, last: Array, force_cap: float, torque_cap: float, force_step: float, torque_step: float
+) -> tuple[Array, bool, bool]:
+    """The wrench capped by norm, then moved from ``last`` by at most the steps: (out, capped, rate-limited)."""
+    f0, f1, f2, f_capped = _limited(w[0], w[1], w[2], force_cap)
+    t0, t1, t2, t_capped = _limited(w[3], w[4], w[5], torque_cap)
+    d0, d1, d2, f_rated = _limited(f0 - last[0], f1 - last[1], f2 - last[2], force_step)
+    e0, e1, e2, t_rated = _limited(t0 - last[3], t1 - last[4], t2 - last[5], torque_step)
+    out = np.empty(6)
+    out[0], out[1], out[2] = last[0] + d0, last[1] + d1, last[2] + d2
+    out[3], out[4], out[5] = last[3] + e0, last[4] + e1, last[5] + e2
+    return out, f_capped or t_capped, f_rated or t_rated
 
 
 class WrenchSafetyFilter:
@@ -101,22 +129,19 @@ class WrenchSafetyFilter:
     def apply(self, wrench_world: Array, *, input_stamp_s: float, now_s: float) -> SafeWrench:
         """``input_stamp_s``: time of the oldest input the wrench was computed from."""
         w = np.asarray(wrench_world, dtype=float)
-        if w.shape != (6,) or not np.isfinite(w).all() or not math.isfinite(input_stamp_s) or not math.isfinite(now_s):
+        if w.shape != (6,) or not all_finite(w) or not math.isfinite(input_stamp_s) or not math.isfinite(now_s):
             return self._reject(WrenchStatus.NAN_INPUT, now_s)
         age = now_s - input_stamp_s
         if age > self.limits.max_input_age_s or age < 0.0:
             return self._reject(WrenchStatus.STALE_INPUT, now_s)
         lim = self.limits
-        force, force_capped = _limit_norm(w[:3], lim.force_cap_N)
-        torque, torque_capped = _limit_norm(w[3:], lim.torque_cap_Nm)
         dt = DEFAULT_CONTROL_PERIOD_S if self._last_now_s is None else max(now_s - self._last_now_s, 0.0)
-        d_force, force_rated = _limit_norm(force - self._last[:3], lim.force_rate_N_per_s * dt)
-        d_torque, torque_rated = _limit_norm(torque - self._last[3:], lim.torque_rate_Nm_per_s * dt)
-        out = self._last + np.concatenate((d_force, d_torque))
+        steps = lim.force_rate_N_per_s * dt, lim.torque_rate_Nm_per_s * dt
+        out, capped, rated = _cap_and_rate(w, self._last, lim.force_cap_N, lim.torque_cap_Nm, *steps)
         self._last, self._last_now_s = out, now_s
-        if force_rated or torque_rated:
+        if rated:
             status = WrenchStatus.RATE_LIMITED
-        elif force_capped or torque_capped:
+        elif capped:
             status = WrenchStatus.CAPPED
         else:
             status = WrenchStatus.OK

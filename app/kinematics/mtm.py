@@ -24,8 +24,10 @@ w_h,A = E^{-T} w_h = [f ; J_l(phi)^T tau] and, back, w_h = E^T w_h,A.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
@@ -47,11 +49,14 @@ __all__ = [
 # Below this angle [rad] the closed forms of beta(theta) cancel catastrophically; use the series.
 _SERIES_ANGLE_RAD = 0.1
 
+# The maths of J_l^{-1} and of the analytic state is compiled (numba, cached on disk): the guidance runs it
+# every 1 kHz period, where numpy's per-call overhead on 3x3 and 6x7 arrays cost most of a millisecond on a
+# slow 2-core machine. Written out with Phi^2 = phi phi^T - |phi|^2 I and
+# Phi_dot Phi + Phi Phi_dot = phi phi_dot^T + phi_dot phi^T - 2 (phi . phi_dot) I (no matrix products).
+_jit = nb.njit(cache=True, fastmath=False, nogil=True)
 
-def _hat(v: Array) -> Array:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
-
+@_jit
 def _beta(theta: float) -> tuple[float, float]:
     """beta(theta) of J_l^{-1} = I - phi^/2 + beta phi^2, and d beta / d theta divided by theta."""
     if theta < _SERIES_ANGLE_RAD:
@@ -60,25 +65,116 @@ def _beta(theta: float) -> tuple[float, float]:
         dbeta_over_theta = 1.0 / 360.0 + t2 / 7560.0 + t2 * t2 / 201600.0
         return beta, dbeta_over_theta
     half = 0.5 * theta
-    cot_half = np.cos(half) / np.sin(half)
+    cot_half = math.cos(half) / math.sin(half)
     beta = 1.0 / theta**2 - cot_half / (2.0 * theta)
-    dbeta = -2.0 / theta**3 + cot_half / (2.0 * theta**2) + 1.0 / (4.0 * theta * np.sin(half) ** 2)
-    return float(beta), float(dbeta / theta)
+    dbeta = -2.0 / theta**3 + cot_half / (2.0 * theta**2) + 1.0 / (4.0 * theta * math.sin(half) ** 2)
+    return beta, dbeta / theta
 
 
+@_jit
+def _hat_entry(v: Array, i: int, j: int) -> float:
+    """(v^)_ij of the skew matrix [[0, -v2, v1], [v2, 0, -v0], [-v1, v0, 0]]."""
+    if i == j:
+        return 0.0
+    k = 3 - i - j
+    sign = 1.0 if (i - j) % 3 == 1 else -1.0
+    return sign * v[k]
+
+
+@_jit
 def rotvec_jacobian_inverse(phi: Array) -> Array:
     """J_l^{-1}(phi): maps the angular velocity (base axes) to phi_dot for phi = log(R R_d^T)."""
-    beta, _ = _beta(float(np.linalg.norm(phi)))
-    Phi = _hat(phi)
-    return np.eye(3) - 0.5 * Phi + beta * (Phi @ Phi)
+    sq = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    beta, _ = _beta(math.sqrt(sq))
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = -0.5 * _hat_entry(phi, i, j) + beta * (phi[i] * phi[j] - (sq if i == j else 0.0))
+        out[i, i] += 1.0
+    return out
 
 
+@_jit
 def rotvec_jacobian_inverse_dot(phi: Array, phi_dot: Array) -> Array:
     """d/dt J_l^{-1}(phi(t)) along phi_dot."""
-    beta, dbeta_over_theta = _beta(float(np.linalg.norm(phi)))
-    Phi, Phi_dot = _hat(phi), _hat(phi_dot)
-    beta_dot = dbeta_over_theta * float(phi @ phi_dot)  # d beta/d theta * (phi . phi_dot / theta)
-    return -0.5 * Phi_dot + beta_dot * (Phi @ Phi) + beta * (Phi_dot @ Phi + Phi @ Phi_dot)
+    sq = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    dot = phi[0] * phi_dot[0] + phi[1] * phi_dot[1] + phi[2] * phi_dot[2]
+    beta, dbeta_over_theta = _beta(math.sqrt(sq))
+    beta_dot = dbeta_over_theta * dot  # d beta/d theta * (phi . phi_dot / theta)
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            diag = 1.0 if i == j else 0.0
+            out[i, j] = (
+                -0.5 * _hat_entry(phi_dot, i, j)
+                + beta_dot * (phi[i] * phi[j] - sq * diag)
+                + beta * (phi[i] * phi_dot[j] + phi_dot[i] * phi[j] - 2.0 * dot * diag)
+            )
+    return out
+
+
+@_jit
+def _analytic_terms(
+    phi: Array, J: Array, qd: Array, omega: Array, Jdot_qdot: Array
+) -> tuple[Array, Array, Array, Array]:
+    """E, J_A = E J, e_dot = J_A qdot and dJ_A/dt qdot (module docstring)."""
+    n = J.shape[1]
+    Jinv = rotvec_jacobian_inverse(phi)
+    E = np.eye(6)
+    E[3:, 3:] = Jinv
+    J_A = np.empty((6, n))
+    J_A[:3, :] = J[:3, :]
+    for i in range(3):
+        for k in range(n):
+            J_A[3 + i, k] = Jinv[i, 0] * J[3, k] + Jinv[i, 1] * J[4, k] + Jinv[i, 2] * J[5, k]
+    error_dot = np.zeros(6)
+    for i in range(6):
+        for k in range(n):
+            error_dot[i] += J_A[i, k] * qd[k]
+    dJinv = rotvec_jacobian_inverse_dot(phi, error_dot[3:])
+    JAdot_qdot = np.empty(6)
+    JAdot_qdot[:3] = Jdot_qdot[:3]
+    for i in range(3):
+        JAdot_qdot[3 + i] = (
+            Jinv[i, 0] * Jdot_qdot[3] + Jinv[i, 1] * Jdot_qdot[4] + Jinv[i, 2] * Jdot_qdot[5]
+            + dJinv[i, 0] * omega[0] + dJinv[i, 1] * omega[1] + dJinv[i, 2] * omega[2]
+        )  # fmt: skip
+    return E, J_A, error_dot, JAdot_qdot
+
+
+@_jit
+def wrench_to_analytic_in(E: Array, wrench: Array) -> Array:
+    """w_A = E^{-T} w = [f ; J_l^T tau], solving the 3x3 block E[3:, 3:]^T x = tau by cofactors."""
+    a = E[3:, 3:].T.copy()
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    inv = np.empty((3, 3))
+    inv[0, 0], inv[1, 0], inv[2, 0] = c00 / det, c01 / det, c02 / det
+    inv[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) / det
+    inv[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) / det
+    inv[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) / det
+    inv[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) / det
+    inv[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) / det
+    inv[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / det
+    out = np.empty(6)
+    out[:3] = wrench[:3]
+    for i in range(3):
+        out[3 + i] = inv[i, 0] * wrench[3] + inv[i, 1] * wrench[4] + inv[i, 2] * wrench[5]
+    return out
+
+
+@_jit
+def wrench_from_analytic_in(E: Array, wrench_analytic: Array) -> Array:
+    """w = E^T w_A."""
+    out = np.empty(6)
+    for i in range(6):
+        acc = 0.0
+        for k in range(6):
+            acc += E[k, i] * wrench_analytic[k]
+        out[i] = acc
+    return out
 
 
 def pose_error(T_base_tip: Array, T_base_target: Array) -> Array:
@@ -117,11 +213,11 @@ class AnalyticTipState:
 
     def wrench_to_analytic(self, wrench_tip_world: Array) -> Array:
         """w_h -> w_h,A = E^{-T} w_h."""
-        return np.asarray(np.linalg.solve(self.E.T, wrench_tip_world), dtype=np.float64)
+        return wrench_to_analytic_in(self.E, np.asarray(wrench_tip_world, dtype=float))
 
     def wrench_from_analytic(self, wrench_analytic: Array) -> Array:
         """w_h,A -> w_h = E^T w_h,A."""
-        return self.E.T @ wrench_analytic
+        return wrench_from_analytic_in(self.E, np.asarray(wrench_analytic, dtype=float))
 
 
 class MtmKinematics:
@@ -183,13 +279,7 @@ class MtmKinematics:
     def analytic_state(self, tip: MtmTipState, T_base_target: Array) -> AnalyticTipState:
         """e, e_dot, J_A and dJ_A/dt qdot for the representation of the module docstring."""
         error = pose_error(tip.T_base_tip, T_base_target)
-        phi = error[3:]
-        Jinv = rotvec_jacobian_inverse(phi)
-        E = np.eye(6)
-        E[3:, 3:] = Jinv
-        J_A = E @ tip.J_tip
-        error_dot = J_A @ tip.qd_mtm
-        omega = tip.twist_tip[3:]
-        JAdot_qdot = E @ tip.Jdot_qdot_tip
-        JAdot_qdot[3:] += rotvec_jacobian_inverse_dot(phi, error_dot[3:]) @ omega
+        E, J_A, error_dot, JAdot_qdot = _analytic_terms(
+            error[3:], tip.J_tip, tip.qd_mtm, tip.twist_tip[3:], tip.Jdot_qdot_tip
+        )
         return AnalyticTipState(error=error, error_dot=error_dot, J_A=J_A, JAdot_qdot=JAdot_qdot, E=E)

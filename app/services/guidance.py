@@ -57,6 +57,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pydantic_core
 
 from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, WRENCH_STAMPED
 from app.bus.cdr_stream import joint_state_codec, joint_state_stream, wrench_codec, wrench_stream
@@ -69,7 +70,6 @@ from app.bus.schemas import (
     GuidanceEnable,
     GuidanceState,
     JsonCodec,
-    LoopStats,
     Optimum,
     Payload,
     Reset,
@@ -115,6 +115,28 @@ STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the chec
 # dashboard also enforces; a real MTM renders a few newtons, and the guidance is a cue, not a restraint.
 HARD_CAPS = {"force_cap_N": 10.0, "torque_cap_Nm": 0.5}
 SETTABLE = frozenset({"passivity_tank", "teleoperation_scale", *HARD_CAPS})
+
+
+def state_json(fields: dict[str, Any]) -> bytes:
+    """The JSON of a :class:`GuidanceState` with ``fields`` (its fields, in order, ``stats`` a dict of
+    :class:`LoopStats`'s), serialised by pydantic's core without building the models: two validated
+    models a period cost ~40 us on a slow machine against ~6 us for this, and every field comes from the
+    loop, typed and in range by construction.
+    What a decoder would refuse is never sent: numbers that are not finite, or negative where the schema
+    says non-negative, make the full model validate them, which raises the schema's error."""
+    stats = fields["stats"]
+    numbers = (*fields["wrench"], fields["stamp"], fields["force_cap_N"], fields["torque_cap_Nm"])
+    optional: tuple[float | None, ...] = (fields["distance_m"], fields["orientation_error_rad"], fields["energy_J"])
+    optional += (stats["latency_s"], stats["input_stamp"])
+    if not (
+        all(math.isfinite(v) for v in numbers)
+        and all(v is None or (math.isfinite(v) and v >= 0.0) for v in optional)
+        and stats["compute_s"] >= 0.0
+        and min(fields["force_cap_N"], fields["torque_cap_Nm"]) > 0.0
+        and len(fields["wrench"]) == 6
+    ):
+        return GuidanceState.model_validate(fields).model_dump_json().encode()  # raises for what is wrong
+    return pydantic_core.to_json(fields)
 
 
 def _bounded(name: str, value: ConfigValue, upper: float) -> float:
@@ -191,6 +213,7 @@ class GuidanceLoop:
         self.limits = EPISODE_SAFETY
         self.law = CartesianImpedance(build_mtm_model(desc), gains=EPISODE_GAINS, q_rest_mtm=self.q_nominal)
         self.controller = GuidanceController(self.law, mode=self.mode, limits=self.limits, dt_s=self.period_s)
+        self.controller.warm_up(self.q_nominal)
         robot, app = ctx.keys.robot, ctx.keys.app
         state_rate = s.state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
         psm_rate = s.psm_state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
@@ -588,26 +611,25 @@ class GuidanceLoop:
             values = np.zeros(6) if out.wrench_body is None else out.wrench_body
         self.servo_pub.put_bytes(self.servo_stream.encode(Stamp.now(), values))
 
-    def _publish_state(self, out: _Output | None, fault: str | None, stats: LoopStats) -> None:
-        wrench = np.zeros(6) if out is None else out.wrench_world
+    def _publish_state(self, out: _Output | None, fault: str | None, stats: dict[str, Any]) -> None:
+        """The period's :class:`GuidanceState` (:func:`state_json`)."""
         status = "stale_input" if out is None and self.latched_fault else (out.status if out else "ok")
-        self.state_pub.put(
-            GuidanceState(
-                stamp=time.time(),
-                seq=self.seq,
-                enabled=out is not None and fault is None,
-                fault=None if fault is None else fault[:500],
-                wrench=tuple(float(v) for v in wrench),  # type: ignore[arg-type]
-                distance_m=None if out is None else out.distance_m,
-                orientation_error_rad=None if out is None else out.orientation_error_rad,
-                energy_J=None if out is None or out.energy_J is None else max(0.0, out.energy_J),
-                status=status,  # type: ignore[arg-type]
-                force_cap_N=self.limits.force_cap_N,
-                torque_cap_Nm=self.limits.torque_cap_Nm,
-                mode=self.mode.value,
-                stats=stats,
-            )
-        )
+        fields = {
+            "stamp": time.time(),
+            "seq": self.seq,
+            "enabled": out is not None and fault is None,
+            "fault": None if fault is None else fault[:500],
+            "wrench": (0.0,) * 6 if out is None else tuple(out.wrench_world.tolist()),
+            "distance_m": None if out is None else out.distance_m,
+            "orientation_error_rad": None if out is None else out.orientation_error_rad,
+            "energy_J": None if out is None or out.energy_J is None else max(0.0, out.energy_J),
+            "status": status,
+            "force_cap_N": self.limits.force_cap_N,
+            "torque_cap_Nm": self.limits.torque_cap_Nm,
+            "mode": self.mode.value,
+            "stats": stats,
+        }
+        self.state_pub.put_bytes(state_json(fields))
         self.seq += 1
 
     def period(self, now_s: float) -> None:
@@ -624,14 +646,14 @@ class GuidanceLoop:
             self.ctx.counters.reject(self.ctx.keys.robot.mtm_measured_js, f"guidance could not use the input: {exc}")
             self.controller.safety.reset()
             out, fault = None, f"input refused: {exc}"
-        stats = LoopStats(
-            latency_s=latency,
-            compute_s=max(0.0, time.monotonic() - now_s),
-            loops=self.loops,
-            deadline_misses=self.deadline_misses,
-            rejected=self.ctx.counters.total_rejected(),
-            input_stamp=self.input_stamp_s if out is not None else None,
-        )
+        stats = {  # LoopStats's fields
+            "latency_s": latency,
+            "compute_s": max(0.0, time.monotonic() - now_s),
+            "loops": self.loops,
+            "deadline_misses": self.deadline_misses,
+            "rejected": self.ctx.counters.total_rejected(),
+            "input_stamp": self.input_stamp_s if out is not None else None,
+        }
         self._publish_state(out, fault, stats)
 
     def _next_timer_s(self, start_s: float) -> float:
