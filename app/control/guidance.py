@@ -75,7 +75,6 @@ class GuidanceController:
         raw = self.law.guidance_wrench(q, np.zeros_like(q), T)
         WrenchSafetyFilter(self.safety.limits).apply(raw.wrench_guidance_world, input_stamp_s=0.0, now_s=0.0)
         self.law.joint_efforts(q, np.zeros_like(q), T, wrench_guidance_world=np.zeros(6), wrench_hand_world=np.zeros(6))
-        _finite(q, T)
 
     def _tank_within_caps(self, wrench_world: Array, twist_world: Array) -> Array:
         """The tank's wrench, its force and torque norms limited to the caps again: the tank's local damper

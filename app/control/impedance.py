@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cache
 
 import numba as nb
 import numpy as np
@@ -36,7 +35,7 @@ from app.control.gains import ImpedanceGains
 from app.kinematics.mtm import AnalyticTipState, MtmKinematics, MtmTipState, wrench_to_analytic_in
 from app.kinematics.se3 import Array
 
-__all__ = ["CartesianImpedance", "ImpedanceStep", "NullSpaceGains", "damped_pseudo_inverse", "symmetric_from_upper"]
+__all__ = ["CartesianImpedance", "ImpedanceStep", "NullSpaceGains", "damped_pseudo_inverse", "smallest_eigenvalue"]
 
 
 @dataclass(frozen=True)
@@ -179,18 +178,6 @@ def _eq20_efforts(
             acc -= J_tip[k, i] * w_h[k]
         tau[i] = acc
     return tau
-
-
-def symmetric_from_upper(M: Array) -> Array:
-    """The symmetric matrix of M's upper triangle (Pinocchio's crba fills only that), in place."""
-    lower = _strictly_lower(M.shape[0])
-    M[lower] = M.T[lower]
-    return M
-
-
-@cache
-def _strictly_lower(n: int) -> tuple[Array, Array]:
-    return np.tril_indices(n, -1)
 
 
 @dataclass(frozen=True)
