@@ -115,6 +115,9 @@ STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the chec
 # dashboard also enforces; a real MTM renders a few newtons, and the guidance is a cue, not a restraint.
 HARD_CAPS = {"force_cap_N": 10.0, "torque_cap_Nm": 0.5}
 SETTABLE = frozenset({"passivity_tank", "teleoperation_scale", *HARD_CAPS})
+# [s] a config set waits this long for the loop to put it in force, so its reply (and any get after it) shows
+# the values in force; the loop takes queued commands every period, so only a stalled loop runs it out.
+CONFIG_APPLY_TIMEOUT_S = 1.0
 
 
 def state_json(fields: dict[str, Any]) -> bytes:
@@ -398,7 +401,8 @@ class GuidanceLoop:
     def _set_config(self, values: Mapping[str, ConfigValue]) -> dict[str, ConfigValue]:
         """Settable: ``passivity_tank`` (bool), ``force_cap_N`` / ``torque_cap_Nm`` (positive, at most the
         hard caps, and the gains in force must stay valid under them), ``teleoperation_scale`` (0, 1], which
-        must match the arm's (eq. 18 is latched again at the next period). All checked before any applies."""
+        must match the arm's (eq. 18 is latched again at the next period). All checked before any applies; the
+        reply comes once the loop has put them in force (its next period), so it and any get after it show them."""
         unknown = sorted(set(values) - SETTABLE)
         if unknown:
             raise ValueError(f"cannot set {unknown} here; settable: {sorted(SETTABLE)} (gains: command/gains)")
@@ -422,6 +426,11 @@ class GuidanceLoop:
             self.commands.put(("limits", limits))
         if scale is not None:
             self.commands.put(("scale", scale))
+        applied = threading.Event()
+        self.commands.put(("applied", applied))  # set by the loop once everything queued before it is in force
+        if applied.wait(CONFIG_APPLY_TIMEOUT_S):
+            return self.config_values()
+        self.ctx.log.warning("config %s queued, not yet in force after %.1f s", dict(values), CONFIG_APPLY_TIMEOUT_S)
         return {**self.config_values(), **values}
 
     # ------------------------------------------------------------------ commands (loop thread)
@@ -445,6 +454,8 @@ class GuidanceLoop:
             elif kind == "scale":
                 self.scale, self.mapping = float(item), None  # eq. 18 latched again with the new scale
                 self.ctx.log.info("teleoperation scale now %.3g", self.scale)
+            elif kind == "applied":
+                item.set()
             elif isinstance(item, GuidanceEnable):
                 self._on_enable(item.enabled, now_s)
             elif isinstance(item, Reset):

@@ -360,15 +360,21 @@ def test_a_re_latch_keeps_the_registration_when_the_psm_does_not_hold_its_orient
     first = rig.engage()
     assert first.orientation_error_rad == pytest.approx(0.0, abs=1e-6)
     assert first.distance_m == pytest.approx(0.05, rel=1e-6)
+    couplings = _config(rig)["couplings"]
+    assert isinstance(couplings, int) and couplings >= 1
     rig.player.psm_yaw(40.0)
     try:
-        before = len(rig.states)
         rig.engage()  # guidance_enable again: coupled anew with the turned PSM
+        # The state engage() returns may come from a period before the enable was taken: the coupling count
+        # (one round trip per query) says when the re-latch has happened.
+        deadline = time.monotonic() + EVENT_TIMEOUT_S
+        while _config(rig)["couplings"] == couplings and time.monotonic() < deadline:
+            pass
+        assert _config(rig)["couplings"] > couplings
+        before = len(rig.states)
         _, later = rig.states.wait_for(lambda s: s.enabled and s.orientation_error_rad is not None, after=before)
         assert later.orientation_error_rad == pytest.approx(0.0, abs=1e-6)
         assert later.distance_m == pytest.approx(0.05, rel=1e-6)
-        config = get_config(rig.client, APP, "guidance", timeout_s=EVENT_TIMEOUT_S).values
-        assert isinstance(config["couplings"], int) and config["couplings"] >= 2
         assert "40.0 deg from the orientation the MTM commands" in rig.service.log()
     finally:
         rig.player.psm_yaw(0.0)
