@@ -277,7 +277,7 @@ class GuidanceLoop:
 
     # ------------------------------------------------------------------ subscriptions (zenoh threads)
     def subscribe(self) -> None:
-        from app.bus.session import declare_config, declare_subscriber
+        from app.bus.session import declare_config, declare_subscriber, watch_alive
 
         ctx, robot, app = self.ctx, self.ctx.keys.robot, self.ctx.keys.app
         subs: list[Any] = [
@@ -333,9 +333,19 @@ class GuidanceLoop:
             set_values=self._set_config,
             counters=ctx.counters,
         )
+        alive = watch_alive(ctx.session, app, self._on_alive, history=False)
         for sub in subs:
             ctx.on_close(sub.close)
         ctx.on_close(config.close)
+        ctx.on_close(alive.undeclare)
+
+    def _on_alive(self, service: str, alive: bool) -> None:
+        """An optimiser whose liveliness token vanished (killed: its session's link closed) leaves no target at
+        once, rather than after ``OPTIMUM_MAX_AGE_S``: a restart that publishes within those 3 s would otherwise
+        hide the death. A frozen optimiser keeps its token for the lease; its target turns stale by age."""
+        if service == "optimiser" and not alive:
+            self.target = Target(None, "optimiser gone (its liveliness token vanished); waiting for its restart")
+            self.ctx.log.warning("optimiser gone: no target until it publishes again")
 
     def _on_mtm_js(self, received: Any) -> None:
         m: JointStateMsg = received.message

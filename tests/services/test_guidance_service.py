@@ -39,6 +39,7 @@ from app.bus.schemas import (
 from app.bus.session import (
     EVENT,
     STATE,
+    declare_alive,
     declare_publisher,
     declare_subscriber,
     get_config,
@@ -463,12 +464,16 @@ def test_nan_mtm_state_is_refused_counted_and_the_loop_lives(rig: Rig) -> None:
     rig.engage()
 
 
+def _no_target_or_trip(state: GuidanceState) -> bool:
+    return _watchdog(state) or (state.fault or "").startswith("no target")
+
+
 def test_an_infeasible_optimum_gives_zero_force(rig: Rig) -> None:
     for _ in range(ATTEMPTS):
         rig.engage()
         before = len(rig.states)
         rig.publish_target(None)
-        _, state = rig.states.wait_for(lambda s: _watchdog(s) or (s.fault or "").startswith("no target"), after=before)
+        _, state = rig.states.wait_for(_no_target_or_trip, after=before)
         if not _watchdog(state):
             break
     else:
@@ -480,6 +485,29 @@ def test_an_infeasible_optimum_gives_zero_force(rig: Rig) -> None:
     if not _watchdog(still):
         rig.efforts.wait_for(lambda m: True, after=efforts_before)  # the free master is still compensated
     rig.engage()
+
+
+def test_an_optimiser_that_vanishes_leaves_no_target_at_once(rig: Rig, endpoint: str) -> None:
+    """A killed optimiser's liveliness token goes with its session: the guidance drops its target then, not
+    3 s later when the last optimum turns stale (a quick restart would hide the death), and pulls again once
+    an optimum arrives."""
+    with open_session(connect=endpoint) as optimiser:
+        token = declare_alive(optimiser, APP, "optimiser")
+        for _ in range(ATTEMPTS):
+            rig.engage()
+            before = len(rig.states)
+            t_gone = time.time()
+            token.undeclare()
+            _, state = rig.states.wait_for(_no_target_or_trip, after=before)
+            if not _watchdog(state):
+                break
+            token = declare_alive(optimiser, APP, "optimiser")
+        else:
+            raise AssertionError("the watchdog kept tripping")
+    assert state.fault is not None and "optimiser gone" in state.fault, state.fault
+    assert _zero(state) and state.stamp - t_gone < 1.0  # the optimum itself is 3 s from stale by its age
+    assert "optimiser gone" in rig.service.log()
+    rig.engage()  # a new optimum is a target again
 
 
 def _config(rig: Rig) -> dict[str, object]:
