@@ -233,7 +233,8 @@ class Rig:
     command_pub: object
     law: CartesianImpedance
 
-    def publish_target(self, offset_m: np.ndarray | None) -> None:
+    def publish_target(self, offset_m: np.ndarray | None, via: object | None = None) -> None:
+        """z* at ``offset_m`` from the tool (None: an infeasible optimum), from the test's client or ``via``."""
         if offset_m is None:
             message = Optimum(stamp=time.time(), feasible=False, reason="test: no grasp")
         else:
@@ -244,7 +245,7 @@ class Rig:
                 branch=Branch(jaw_flipped=False, roll_turns=0),
                 T_psmbase_tip=Pose(position_m=tuple(T[:3, 3]), quaternion_xyzw=(0.0, 0.0, 0.0, 1.0)),
             )  # fmt: skip
-        self.optimum_pub.put(message)  # type: ignore[attr-defined]
+        (via or self.optimum_pub).put(message)  # type: ignore[attr-defined]
 
     def command(self, message: Payload, name: str) -> None:
         self.command_pub[name].put(message)  # type: ignore[index]
@@ -253,18 +254,27 @@ class Rig:
         """Target 10 mm away, MTM stream good, guidance enabled; returns a state with the full capped cue."""
         return self.engage_at(CAP_N)
 
-    def engage_at(self, cap_N: float) -> GuidanceState:
-        """As :meth:`engage`, with the force cap ``cap_N`` in force."""
+    def engage_at(
+        self, cap_N: float, offset_m: np.ndarray = TARGET_OFFSET_PSM_M, via: object | None = None
+    ) -> GuidanceState:
+        """As :meth:`engage`, with the force cap ``cap_N`` in force, z* at ``offset_m`` published ``via``."""
         self.player.set("good")
-        self.publish_target(TARGET_OFFSET_PSM_M)
+        self.publish_target(offset_m, via)
+        distance_m = float(np.linalg.norm(offset_m)) / 0.2  # at the MTM, through the teleoperation scale
+
+        def pulling(s: GuidanceState) -> bool:
+            return (
+                s.enabled
+                and float(np.linalg.norm(s.wrench[:3])) > cap_N - 1e-6
+                and abs((s.distance_m or 0.0) - distance_m) < 1e-6
+            )
+
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
             before = len(self.states)
             self.command(GuidanceEnable(stamp=time.time(), enabled=True), "guidance_enable")
             try:
-                _, state = self.states.wait_for(
-                    lambda s: s.enabled and float(np.linalg.norm(s.wrench[:3])) > cap_N - 1e-6, 2.0, after=before
-                )
+                _, state = self.states.wait_for(pulling, 2.0, after=before)
                 return state
             except AssertionError:
                 continue  # a scheduling hiccup tripped the watchdog: enable again
@@ -492,9 +502,13 @@ def test_an_optimiser_that_vanishes_leaves_no_target_at_once(rig: Rig, endpoint:
     3 s later when the last optimum turns stale (a quick restart would hide the death), and pulls again once
     an optimum arrives."""
     with open_session(connect=endpoint) as optimiser:
+        # Its optimum comes over its own session, as a real optimiser's does: one that the test's client sent
+        # could still be on its way when the token goes, and would set a target after the drop.
+        pub = declare_publisher(optimiser, APP.optimiser_optimum, JsonCodec(Optimum), qos=EVENT)
+        assert pub.wait_for_subscribers(EVENT_TIMEOUT_S)
         token = declare_alive(optimiser, APP, "optimiser")
         for _ in range(ATTEMPTS):
-            rig.engage()
+            rig.engage_at(CAP_N, offset_m=np.array([0.012, 0.0, 0.0]), via=pub)  # 60 mm at the MTM: this optimum
             before = len(rig.states)
             t_gone = time.time()
             token.undeclare()
@@ -504,6 +518,7 @@ def test_an_optimiser_that_vanishes_leaves_no_target_at_once(rig: Rig, endpoint:
             token = declare_alive(optimiser, APP, "optimiser")
         else:
             raise AssertionError("the watchdog kept tripping")
+        pub.close()
     assert state.fault is not None and "optimiser gone" in state.fault, state.fault
     assert _zero(state) and state.stamp - t_gone < 1.0  # the optimum itself is 3 s from stale by its age
     assert "optimiser gone" in rig.service.log()
