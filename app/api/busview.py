@@ -82,7 +82,7 @@ class BusView:
         app = keys.app
         self._closers: list[Callable[[], None]] = []
         self._subscribe(app.optimiser_optimum, JsonCodec(Optimum), self.optimum, [])
-        self._subscribe(app.guidance_state, JsonCodec(GuidanceState), self.guidance, [])
+        self._subscribe(app.guidance_view, JsonCodec(GuidanceState), self.guidance, [])
         self._subscribe(app.grasp_taken, JsonCodec(GraspTaken), self.taken, self.on_taken)
         self._subscribe(app.stitch_outcome, JsonCodec(StitchOutcome), self.outcome, self.on_outcome)
         self._subscribe(app.stitch_refused, JsonCodec(StitchRefused), self.refused, [])

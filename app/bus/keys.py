@@ -255,6 +255,12 @@ class AppKeys:
         return self._key("guidance", "state")
 
     @property
+    def guidance_view(self) -> str:
+        """The guidance state at display rate (and at once on a change of enabled, fault or status): what the
+        dashboard and the front door read, so the 1 kHz stream is not fanned out to every display."""
+        return self._key("guidance", "view")
+
+    @property
     def grasp_taken(self) -> str:
         return self._key("grasp", "taken")
 
@@ -313,6 +319,7 @@ class AppKeys:
             "optimiser_optimum": self.optimiser_optimum,
             "optimiser_costmap": self.optimiser_costmap,
             "guidance_state": self.guidance_state,
+            "guidance_view": self.guidance_view,
             "grasp_taken": self.grasp_taken,
             "stitch_outcome": self.stitch_outcome,
             "stitch_refused": self.stitch_refused,

@@ -109,7 +109,7 @@ def garbage_for(key_name: str, kind: str, rng: random.Random, *, robot: bool, ro
         if robot:  # another type's valid sample
             other = "geometry_msgs/msg/WrenchStamped" if "Wrench" not in ros_type else "sensor_msgs/msg/JointState"
             return _cdr_sample(other)
-        other = "guidance_state" if key_name != "guidance_state" else "command_reset"
+        other = "command_reset" if key_name in ("guidance_state", "guidance_view") else "guidance_state"
         return _json_sample(other) if other == "guidance_state" else b'{"v": 1, "stamp": 1.0, "name": "x", "seq": "1"}'
     raise ValueError(f"unknown garbage kind {kind!r}; one of {GARBAGE_KINDS}")
 

@@ -124,7 +124,7 @@ class Dashboard:
             ctx.session, app.optimiser_costmap, JsonCodec(Costmap), counters=c
         )
         self.guidance: Latest[GuidanceState] = declare_latest(
-            ctx.session, app.guidance_state, JsonCodec(GuidanceState), counters=c
+            ctx.session, app.guidance_view, JsonCodec(GuidanceState), counters=c
         )
         self.taken: Latest[GraspTaken] = declare_latest(ctx.session, app.grasp_taken, JsonCodec(GraspTaken), counters=c)
         self.outcome: Latest[StitchOutcome] = declare_latest(

@@ -118,6 +118,7 @@ SETTABLE = frozenset({"passivity_tank", "teleoperation_scale", *HARD_CAPS})
 # [s] a config set waits this long for the loop to put it in force, so its reply (and any get after it) shows
 # the values in force; the loop takes queued commands every period, so only a stalled loop runs it out.
 CONFIG_APPLY_TIMEOUT_S = 1.0
+VIEW_RATE_HZ = 50.0  # needleguide/guidance/view: the state for displays (a 20 ms frame at most behind)
 
 
 def state_json(fields: dict[str, Any]) -> bytes:
@@ -253,7 +254,10 @@ class GuidanceLoop:
         self.hold_pub = declare_publisher(ctx.session, robot.mtm_hold, EMPTY, qos=SAFETY)
         self.free_pub = declare_publisher(ctx.session, robot.mtm_free, EMPTY, qos=SAFETY)
         self.state_pub = declare_publisher(ctx.session, app.guidance_state, JsonCodec(GuidanceState), qos=STATE)
-        for pub in (self.servo_pub, self.hold_pub, self.free_pub, self.state_pub):
+        self.view_pub = declare_publisher(ctx.session, app.guidance_view, JsonCodec(GuidanceState), qos=STATE)
+        self.view_every = max(1, round(1.0 / (self.period_s * VIEW_RATE_HZ)))
+        self._viewed: tuple[bool, bool, str] | None = None  # (enabled, faulted, status) last put on the view
+        for pub in (self.servo_pub, self.hold_pub, self.free_pub, self.state_pub, self.view_pub):
             ctx.on_close(pub.close)
 
         self.armed = True  # the operator wants guidance (guidance_enable); on at start
@@ -633,7 +637,8 @@ class GuidanceLoop:
         self.servo_pub.put_bytes(self.servo_stream.encode(Stamp.now(), values))
 
     def _publish_state(self, out: _Output | None, fault: str | None, stats: dict[str, Any]) -> None:
-        """The period's :class:`GuidanceState` (:func:`state_json`)."""
+        """The period's :class:`GuidanceState` (:func:`state_json`) on ``guidance/state``; every ``view_every``-th
+        one (``VIEW_RATE_HZ``), and any whose enabled, fault presence or status changed, also on ``guidance/view``."""
         status = "stale_input" if out is None and self.latched_fault else (out.status if out else "ok")
         fields = {
             "stamp": time.time(),
@@ -650,7 +655,12 @@ class GuidanceLoop:
             "mode": self.mode.value,
             "stats": stats,
         }
-        self.state_pub.put_bytes(state_json(fields))
+        payload = state_json(fields)
+        self.state_pub.put_bytes(payload)
+        shown = (fields["enabled"], fault is not None, status)
+        if self.seq % self.view_every == 0 or shown != self._viewed:
+            self.view_pub.put_bytes(payload)
+            self._viewed = shown
         self.seq += 1
 
     def period(self, now_s: float) -> None:

@@ -122,6 +122,7 @@ _APP_MODELS: Mapping[str, type[Payload]] = {
     "optimiser_optimum": Optimum,
     "optimiser_costmap": Costmap,
     "guidance_state": GuidanceState,
+    "guidance_view": GuidanceState,
     "grasp_taken": GraspTaken,
     "stitch_outcome": StitchOutcome,
     "stitch_refused": StitchRefused,

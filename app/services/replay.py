@@ -212,18 +212,31 @@ def replay(
             publishers = {
                 key: declare_publisher(session, key, _Raw(spec), qos=EVENT) for key, spec in recording.specs.items()
             }
+            also: dict[str, str] = {}
+            state, view = recording.keys.app.guidance_state, recording.keys.app.guidance_view
+            if state in recording.specs and view not in recording.specs:
+                # A file from before guidance/view: the displays read that key, so its states go there as well.
+                publishers[view] = declare_publisher(session, view, _Raw(recording.specs[state]), qos=EVENT)
+                also[state] = view
             try:
                 for publisher in publishers.values():
                     publisher.wait_for_subscribers(wait_for_subscribers_s)
-                return _play(recording, publishers, speed=speed, loop=loop, stop=stop)
+                return _play(recording, publishers, also, speed=speed, loop=loop, stop=stop)
             finally:
                 for publisher in publishers.values():
                     publisher.close()
 
 
 def _play(
-    recording: Recording, publishers: Mapping[str, Any], *, speed: float, loop: bool, stop: threading.Event
+    recording: Recording,
+    publishers: Mapping[str, Any],
+    also: Mapping[str, str],
+    *,
+    speed: float,
+    loop: bool,
+    stop: threading.Event,
 ) -> ReplayStats:
+    """Each message at its time; one on a key of ``also`` goes to the key it names too (not counted)."""
     per_key: Counter[str] = Counter()
     loops = 0
     started = time.monotonic()
@@ -238,6 +251,8 @@ def _play(
                 break
             publishers[key].put_bytes(payload)
             per_key[key] += 1
+            if key in also:
+                publishers[also[key]].put_bytes(payload)
         else:
             loops += 1
             if loop and first_ns is not None:

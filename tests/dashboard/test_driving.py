@@ -278,7 +278,7 @@ def test_scene_rate_with_five_viewers_while_one_drags(
         owner = min(set(dash.panels) - before)  # the first to connect: clients[0]
         assert dash.panels[owner].role is Role.TRAINEE
         with declare_publisher(
-            system.session, system.keys.app.guidance_state, JsonCodec(GuidanceState), qos=STATE
+            system.session, system.keys.app.guidance_view, JsonCodec(GuidanceState), qos=STATE
         ) as pub:
             driver.gizmo(GIZMO_NAMES["hand"], owner, phase="start")
             wait_until(lambda: dash.drive.coupling is not None, 5.0, "holding the master")

@@ -62,7 +62,7 @@ def test_charts_receive_force_cost_and_stitch_data(live: tuple[HeadlessSystem, D
     app = system.keys.app
     plots = dash.plots
     with (
-        declare_publisher(system.session, app.guidance_state, JsonCodec(GuidanceState), qos=STATE) as guidance,
+        declare_publisher(system.session, app.guidance_view, JsonCodec(GuidanceState), qos=STATE) as guidance,
         declare_publisher(system.session, app.optimiser_optimum, JsonCodec(Optimum), qos=EVENT) as optimum,
         declare_publisher(system.session, app.stitch_outcome, JsonCodec(StitchOutcome), qos=EVENT) as outcome,
     ):

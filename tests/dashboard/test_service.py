@@ -135,7 +135,7 @@ def _guidance_state(**changes: object) -> GuidanceState:
 def test_every_viewer_reads_what_the_guidance_does_and_why_it_stopped(live: tuple[HeadlessSystem, Dashboard]) -> None:
     system, dash = live
     with declare_publisher(
-        system.session, system.keys.app.guidance_state, JsonCodec(GuidanceState), qos=STATE
+        system.session, system.keys.app.guidance_view, JsonCodec(GuidanceState), qos=STATE
     ) as guidance:
         assert guidance.wait_for_subscribers(5.0)
 

@@ -6,6 +6,7 @@ both operating states at 10 Hz. Every wait is on a received message (or a config
 
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
 import sys
@@ -226,6 +227,7 @@ class Rig:
     player: PlayerProcess
     service: ServiceProcess
     states: Inbox[GuidanceState]
+    views: Inbox[GuidanceState]
     efforts: Inbox[JointStateMsg]
     holds: Inbox[EmptyMsg]
     frees: Inbox[EmptyMsg]
@@ -285,11 +287,13 @@ class Rig:
 def rig(endpoint: str, client: zenoh.Session, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     counters = MessageCounters()
     states: Inbox[GuidanceState] = Inbox()
+    views: Inbox[GuidanceState] = Inbox()
     efforts: Inbox[JointStateMsg] = Inbox()
     holds: Inbox[EmptyMsg] = Inbox()
     frees: Inbox[EmptyMsg] = Inbox()
     subs: list[Any] = [
         declare_subscriber(client, APP.guidance_state, JsonCodec(GuidanceState), states, counters=counters),
+        declare_subscriber(client, APP.guidance_view, JsonCodec(GuidanceState), views, counters=counters),
         declare_subscriber(client, ROBOT.mtm_servo_jf, JOINT_STATE, efforts, counters=counters),
         declare_subscriber(client, ROBOT.mtm_hold, EMPTY, holds, counters=counters),
         declare_subscriber(client, ROBOT.mtm_free, EMPTY, frees, counters=counters),
@@ -307,7 +311,7 @@ def rig(endpoint: str, client: zenoh.Session, tmp_path_factory: pytest.TempPathF
     }
     service = ServiceProcess("guidance", endpoint, tmp_path_factory.mktemp("guidance"), env=rates)
     law = CartesianImpedance(build_mtm_model(load_mtm()), gains=EPISODE_GAINS, q_rest_mtm=Q_MTM)
-    rig = Rig(client, player, service, states, efforts, holds, frees, optimum_pub, command_pub, law)
+    rig = Rig(client, player, service, states, views, efforts, holds, frees, optimum_pub, command_pub, law)
     try:
         states.wait_for(lambda s: True, START_TIMEOUT_S)
         assert optimum_pub.wait_for_subscribers(EVENT_TIMEOUT_S)
@@ -426,6 +430,27 @@ def _watchdog(state: GuidanceState) -> bool:
 ATTEMPTS = 8  # a loaded machine may trip the watchdog on its own before the test's action; then retry
 
 
+def _shown(state: GuidanceState) -> tuple[bool, bool, str]:
+    return state.enabled, state.fault is not None, state.status
+
+
+def test_displays_get_every_twentieth_state_and_each_change_at_once(rig: Rig) -> None:
+    """``guidance/view`` carries the state at 50 Hz (every 20th period of the 1 kHz loop) for the dashboard
+    and the front door, and any state whose enabled, fault presence or status differs from the last shown."""
+    rig.engage()
+    s0, v0 = len(rig.states), len(rig.views)
+    rig.states.wait_for(lambda s: True, after=s0 + 400)
+    states = {s.seq: s for _, s in rig.states.items[s0:]}
+    views = [v for _, v in rig.views.items[v0:] if v.seq in states]
+    assert views and all(v == states[v.seq] for v in views)  # the same message, not a summary
+    due = {k for k in states if k % 20 == 0}
+    assert len(due & {v.seq for v in views}) >= 0.9 * len(due)  # STATE QoS may drop under congestion
+    for before, view in itertools.pairwise(views):
+        if view.seq % 20 != 0:
+            assert _shown(view) != _shown(before), (before, view)
+    assert len(views) < len(states) / 5  # a display rate, not the loop's
+
+
 def test_a_stopped_mtm_stream_trips_the_watchdog_and_only_re_enable_resumes(rig: Rig) -> None:
     for _ in range(ATTEMPTS):
         rig.engage()
@@ -445,6 +470,7 @@ def test_a_stopped_mtm_stream_trips_the_watchdog_and_only_re_enable_resumes(rig:
     )
     assert trip_s < 3 * PERIOD_S + WATCHDOG_SLACK_S and hold_s < 3 * PERIOD_S + WATCHDOG_SLACK_S
     assert not faulted.enabled and faulted.status == "stale_input"
+    rig.views.wait_for(lambda v: v.seq == faulted.seq)  # the displays get the trip at once, not at their rate
     # No more efforts once faulted; fresh data alone does not resume.
     efforts_at_fault = len(rig.efforts)
     rig.player.set("good")

@@ -313,6 +313,24 @@ def test_replay_republishes_every_message_in_order_with_the_recorded_timing(reco
     assert np.max(np.abs(lateness_s)) < TIMING_TOLERANCE_S, lateness_s
 
 
+def test_replay_of_a_file_without_the_view_shows_its_states_on_the_displays_key(recorded: Recorded) -> None:
+    """This file (as every one made before ``guidance/view`` existed) has guidance states and no view channel:
+    the dashboard and the front door read the view, so replay puts each state there as well."""
+    endpoint = _endpoint()
+    _summary, messages = _read(recorded.path)
+    states = [m.data for _s, c, m in messages if c.topic == STATE_KEY]
+    assert states and all(c.topic != KEYS.app.guidance_view for _s, c, _m in messages)
+    with start_router(endpoint):
+        collector = _Collector(endpoint, [KEYS.app.guidance_view])
+        try:
+            stats = replay(recorded.path, connect=endpoint, speed=4.0, wait_for_subscribers_s=WAIT_S)
+            assert collector.wait_count(len(states))
+        finally:
+            collector.close()
+    assert stats.messages == len(messages)  # the file's own messages; the copies are not counted
+    assert [p for _k, p, _t in collector.received] == states
+
+
 def test_replay_loops_until_stopped(recorded: Recorded) -> None:
     endpoint = _endpoint()
     _summary, messages = _read(recorded.path)
