@@ -500,7 +500,7 @@ def _optimiser_case(
     if zero is None:
         result.check(f"{prefix}falls_back_to_no_force", False)
         if case == "kill":
-            result.notes.append("kill: the restarted optimiser published before the optimum went stale")
+            result.notes.append("kill: no zero-cue state before the restarted optimiser published")
     else:
         result.check(f"{prefix}falls_back_to_no_force", True)
         result.figures[f"{prefix}fault"] = zero.fault
