@@ -640,10 +640,11 @@ class GuidanceLoop:
         """The period's :class:`GuidanceState` (:func:`state_json`) on ``guidance/state``; every ``view_every``-th
         one (``VIEW_RATE_HZ``), and any whose enabled, fault presence or status changed, also on ``guidance/view``."""
         status = "stale_input" if out is None and self.latched_fault else (out.status if out else "ok")
+        enabled = out is not None and fault is None
         fields = {
             "stamp": time.time(),
             "seq": self.seq,
-            "enabled": out is not None and fault is None,
+            "enabled": enabled,
             "fault": None if fault is None else fault[:500],
             "wrench": (0.0,) * 6 if out is None else tuple(out.wrench_world.tolist()),
             "distance_m": None if out is None else out.distance_m,
@@ -657,7 +658,7 @@ class GuidanceLoop:
         }
         payload = state_json(fields)
         self.state_pub.put_bytes(payload)
-        shown = (fields["enabled"], fault is not None, status)
+        shown = (enabled, fault is not None, status)
         if self.seq % self.view_every == 0 or shown != self._viewed:
             self.view_pub.put_bytes(payload)
             self._viewed = shown
