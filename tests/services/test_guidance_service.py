@@ -68,6 +68,7 @@ PERIOD_S = 1.0 / STATE_RATE_HZ
 CAP_N = EPISODE_SAFETY.force_cap_N
 Q_MTM = np.radians(np.array(NOMINAL_Q_MTM_DEG))
 T_PSM = make_transform(np.eye(3), [0.01, -0.02, -0.12])  # PSM tool tip in the PSM base [m]
+SCALE = 0.2  # the teleoperation scale the service runs with (Settings' default)
 TARGET_OFFSET_PSM_M = np.array([0.01, 0.0, 0.0])  # z* 10 mm away: 50 mm at the MTM (scale 0.2), 5 N raw, capped
 WATCHDOG_SLACK_S = 0.1  # scheduling slack allowed on a loaded 2-core machine beyond the 3 periods
 
@@ -262,7 +263,7 @@ class Rig:
         """As :meth:`engage`, with the force cap ``cap_N`` in force, z* at ``offset_m`` published ``via``."""
         self.player.set("good")
         self.publish_target(offset_m, via)
-        distance_m = float(np.linalg.norm(offset_m)) / 0.2  # at the MTM, through the teleoperation scale
+        distance_m = float(np.linalg.norm(offset_m)) / SCALE  # at the MTM, through the teleoperation scale
 
         def pulling(s: GuidanceState) -> bool:
             return (
@@ -351,7 +352,7 @@ def test_a_target_away_from_the_hand_gives_the_capped_cue_and_eq20_efforts(rig: 
     assert engaged, "no engaged period in the window"
     wrench = np.asarray(engaged[-1].wrench)
     # The cue points from the hand to the eq. (18) target: +x of the PSM base through R_c.
-    mapping = MasterSlaveMapping.latched(rig.law.kinematics.tip_pose(Q_MTM), T_PSM, 0.2)
+    mapping = MasterSlaveMapping.latched(rig.law.kinematics.tip_pose(Q_MTM), T_PSM, SCALE)
     T_goal = mapping.mtm_from_psm(make_transform(np.eye(3), T_PSM[:3, 3] + TARGET_OFFSET_PSM_M))
     direction = T_goal[:3, 3] - rig.law.kinematics.tip_pose(Q_MTM)[:3, 3]
     np.testing.assert_allclose(wrench[:3], CAP_N * direction / np.linalg.norm(direction), atol=1e-6)
@@ -382,10 +383,7 @@ def test_a_re_latch_keeps_the_registration_when_the_psm_does_not_hold_its_orient
         rig.engage()  # guidance_enable again: coupled anew with the turned PSM
         # The state engage() returns may come from a period before the enable was taken: the coupling count
         # (one round trip per query) says when the re-latch has happened.
-        deadline = time.monotonic() + EVENT_TIMEOUT_S
-        while _config(rig)["couplings"] == couplings and time.monotonic() < deadline:
-            pass
-        assert _config(rig)["couplings"] > couplings
+        assert _config_when(rig, lambda c: c["couplings"] != couplings)["couplings"] > couplings
         before = len(rig.states)
         _, later = rig.states.wait_for(lambda s: s.enabled and s.orientation_error_rad is not None, after=before)
         assert later.orientation_error_rad == pytest.approx(0.0, abs=1e-6)
@@ -555,6 +553,20 @@ def _config(rig: Rig) -> dict[str, object]:
     return dict(get_config(rig.client, APP, "guidance", timeout_s=EVENT_TIMEOUT_S).values)
 
 
+def _config_when(rig: Rig, done: Callable[[dict[str, object]], bool]) -> dict[str, object]:
+    """The service's config once ``done`` holds for it, or the last one read after EVENT_TIMEOUT_S; each query
+    is a round trip to the service: an event, not a sleep."""
+    deadline = time.monotonic() + EVENT_TIMEOUT_S
+    config = _config(rig)
+    while not done(config) and time.monotonic() < deadline:
+        config = _config(rig)
+    return config
+
+
+def _softer_in_force(config: dict[str, object]) -> bool:
+    return config["stiffness"] == [50.0, 50.0, 50.0, 1.0, 1.0, 1.0]
+
+
 def test_an_unstable_gain_is_refused_and_the_gains_stay(rig: Rig) -> None:
     assert wait_for_queryable(rig.client, APP.config_get("guidance"), EVENT_TIMEOUT_S)
     before = _config(rig)
@@ -562,10 +574,7 @@ def test_an_unstable_gain_is_refused_and_the_gains_stay(rig: Rig) -> None:
         stamp=time.time(), mass=(0.01,) * 6, stiffness=(10.0, 10.0, 10.0, 0.1, 0.1, 0.1), damping=(50.0,) * 6
     )
     rig.command(unstable, "gains")
-    deadline = time.monotonic() + EVENT_TIMEOUT_S
-    after = _config(rig)
-    while after["gains_refused"] == before["gains_refused"] and time.monotonic() < deadline:
-        after = _config(rig)  # each query is a round trip to the service: an event, not a sleep
+    after = _config_when(rig, lambda c: c["gains_refused"] != before["gains_refused"])
     assert after["gains_refused"] == int(before["gains_refused"]) + 1  # type: ignore[call-overload]
     assert "unstable" in str(after["last_gains_refusal"])
     assert after["stiffness"] == before["stiffness"] and after["damping"] == before["damping"]
@@ -575,10 +584,7 @@ def test_an_unstable_gain_is_refused_and_the_gains_stay(rig: Rig) -> None:
         damping=tuple(EPISODE_GAINS.damping),
     )  # fmt: skip
     rig.command(softer, "gains")
-    deadline = time.monotonic() + EVENT_TIMEOUT_S
-    while _config(rig)["stiffness"] != [50.0, 50.0, 50.0, 1.0, 1.0, 1.0] and time.monotonic() < deadline:
-        pass
-    assert _config(rig)["stiffness"] == [50.0, 50.0, 50.0, 1.0, 1.0, 1.0]
+    assert _config_when(rig, _softer_in_force)["stiffness"] == [50.0, 50.0, 50.0, 1.0, 1.0, 1.0]
 
 
 def test_the_caps_are_set_on_the_bus_checked_against_the_gains_and_hold(rig: Rig) -> None:
@@ -587,9 +593,7 @@ def test_the_caps_are_set_on_the_bus_checked_against_the_gains_and_hold(rig: Rig
         damping=tuple(EPISODE_GAINS.damping),
     )  # fmt: skip
     rig.command(softer, "gains")  # K_p 50 N/m at the 30 mm working error: 1.5 N of spring
-    deadline = time.monotonic() + EVENT_TIMEOUT_S
-    while _config(rig)["stiffness"] != [50.0, 50.0, 50.0, 1.0, 1.0, 1.0] and time.monotonic() < deadline:
-        pass
+    _config_when(rig, _softer_in_force)
     for bad, reason in (
         ({"force_cap_N": 1.0}, "do not fit those caps"),
         ({"force_cap_N": 0.0}, "must be in"),
