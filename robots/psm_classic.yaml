@@ -1,6 +1,6 @@
 # dVRK PSM (Classic) with the large needle driver, as a modified-DH (Craig) chain.
-# Source: ../shared/DVRK-FACTS.md (jhu-dvrk sawIntuitiveResearchKit share/kinematic/PSM.json and
-# share/tool/LARGE_NEEDLE_DRIVER_400006.json). Angles in degrees, lengths in metres.
+# Source: jhu-dvrk sawIntuitiveResearchKit share/kinematic/PSM.json and
+# share/tool/LARGE_NEEDLE_DRIVER_400006.json. Angles in degrees, lengths in metres.
 # Modified DH: frame_i = frame_{i-1} . RotX(alpha) . TransX(a) . RotZ(theta) . TransZ(d);
 # revolute: theta = q + theta_offset; prismatic: d = q + d_offset.
 name: psm-classic-lnd
@@ -18,6 +18,18 @@ joints:
 tool_tip:
   rotation: [[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]]
   translation_m: [0.0, 0.0, 0.0]
+# Where the jaws hold a needle, along z_tip from the hinge (the tool tip above). The dVRK's
+# share/tool/LARGE_NEEDLE_DRIVER_400006.json puts the tool tip on the wrist-yaw axis (its
+# "tooltip-offset" is a pure rotation) and gives no jaw length; Intuitive publishes no dimensioned
+# drawing of the 8 mm Large Needle Driver (400006) jaws. 10 mm is an estimate of the jaws of that
+# 8 mm instrument (about 1.2 shaft diameters long in its product photographs), to be replaced by a
+# measurement of a real instrument; the needle is held mid-jaw. This one value places the needle
+# for the optimiser's kernel, the simulator's jaw contact, grasp acceptance, the dashboard's ghost
+# and the published grasp; a scenario may override the distance (grasp_distance_m).
+grasp:
+  jaw_length_m: 0.010
+  grasp_distance_m: 0.005
+  source: "estimate: mid-jaw of the ~10 mm jaws of Intuitive's 8 mm Large Needle Driver (400006)"
 # The dVRK inverse kinematics refuses targets this close to the remote centre of motion.
 rcm_exclusion_radius_m: 0.001
 jaw: {name: jaw, lower_deg: -40.0, upper_deg: 80.0}

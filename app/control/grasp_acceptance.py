@@ -5,10 +5,13 @@ the grasp manifold (eq. 5, :meth:`GraspManifold.project`, jaw symmetry included)
 
     T_needle_tip = T_base_needle^-1 T_base_tip  ->  z taken, position residual [m], angle residual [rad]
 
-The grasp is accepted only within a capture tolerance (default 2 mm and 10 degrees, and the nearest
-arc point must lie on the needle, not past an end); otherwise the result says how far off it is and
-which limit it broke. An accepted grasp is then executed: the needle is taken to sit exactly at z
-(the residual is absorbed by the jaws), on the IK branch the PSM is on (jaw flipped or not, and the
+The pose is that of the tool tip (the jaw hinge); the point held is the grasp point, the manifold's
+grasp distance further along the jaws (:attr:`GraspManifold.T_tip_grasp`). The grasp is accepted only
+within a capture tolerance (default 2 mm and 10 degrees, and the nearest arc point must lie on the
+needle, not past an end) and inside the needle's usable range (the box of eq. 12: not at the swage,
+not near the point); otherwise the result says how far off it is and which rule it broke. An
+accepted grasp is then executed: the needle is taken to sit exactly at z (the residual is absorbed
+by the jaws), on the IK branch the PSM is on (jaw flipped or not, and the
 roll turn of its measured q4), and the stitch runs with CLIK and saturation
 (:func:`app.sim.stitch_execution.execute_grasp`).
 """
@@ -63,6 +66,12 @@ class RefusalReason(StrEnum):
     POSITION = "position"  # the grasp point is further than the position tolerance
     ANGLE = "angle"  # the tool is turned further than the angle tolerance
     OFF_NEEDLE = "off_needle"  # the nearest arc point is past the tail or the tip
+    OUT_OF_RANGE = "out_of_range"  # on the needle, but outside its usable grasp range
+
+    @property
+    def physical(self) -> bool:
+        """True for the reasons that mean the needle is not between the jaws at all."""
+        return self is not RefusalReason.OUT_OF_RANGE
 
 
 @dataclass(frozen=True)
@@ -76,10 +85,16 @@ class GraspAcceptance:
     on_arc: bool
     tolerance: CaptureTolerance
     refusals: tuple[RefusalReason, ...]
+    range_reason: str | None = None  # why z_taken is outside the usable range (OUT_OF_RANGE)
 
     @property
     def accepted(self) -> bool:
         return not self.refusals
+
+    @property
+    def between_jaws(self) -> bool:
+        """The needle lies between the jaws (the jaws close on it), whether or not the grasp counts."""
+        return not any(r.physical for r in self.refusals)
 
     @property
     def position_residual_mm(self) -> float:
@@ -105,7 +120,11 @@ class GraspAcceptance:
             parts.append(f"angle {self.angle_residual_deg:.1f} deg > {math.degrees(tol.angle_rad):.1f} deg")
         if RefusalReason.OFF_NEEDLE in self.refusals:
             parts.append("the nearest point of the arc is past an end of the needle")
-        return f"refused {where}; outside the capture tolerance: {'; '.join(parts)}"
+        if parts:
+            parts = [f"outside the capture tolerance: {'; '.join(parts)}"]
+        if RefusalReason.OUT_OF_RANGE in self.refusals:
+            parts.append(str(self.range_reason))
+        return f"refused {where}; {'; '.join(parts)}"
 
     def raise_if_refused(self) -> None:
         if not self.accepted:
@@ -143,6 +162,9 @@ def accept_grasp(
         refusals.append(RefusalReason.ANGLE)
     if not projection.on_arc:
         refusals.append(RefusalReason.OFF_NEEDLE)
+    range_reason = manifold.range_reason(float(projection.z[0]))
+    if range_reason is not None:
+        refusals.append(RefusalReason.OUT_OF_RANGE)
     return GraspAcceptance(
         z_taken=projection.z.copy(),
         position_residual_m=projection.position_residual_m,
@@ -151,6 +173,7 @@ def accept_grasp(
         on_arc=projection.on_arc,
         tolerance=tol,
         refusals=tuple(refusals),
+        range_reason=range_reason,
     )
 
 

@@ -1,9 +1,10 @@
 """The cost map drawn on the needle: each grasp (n, alpha) as a coloured cell where the tool would be.
 
 A cell sits at the grasp point p(n) moved back along the tool's approach axis: p(n) - d z_tip(n, alpha),
-with z_tip from :meth:`~app.grasp.manifold.GraspManifold.T_needle_tip`. Over alpha in [alpha-, alpha+]
-that is a half-ring of radius d around the wire, so the band reads as "come in from here": the colour
-at a spot of the ring is the cost of approaching the needle from that side at that point.
+with z_tip from :meth:`~app.grasp.manifold.GraspManifold.T_needle_held` (the point the jaws hold).
+Over alpha in [alpha-, alpha+] that is a half-ring of radius d around the wire, so the band reads as
+"come in from here": the colour at a spot of the ring is the cost of approaching the needle from that
+side at that point.
 """
 
 from __future__ import annotations
@@ -46,8 +47,8 @@ def cost_band(
     if H_arr.shape != (len(n_arr), len(a_arr)):
         raise ValueError(f"H must be {len(n_arr)} x {len(a_arr)}, got {H_arr.shape}")
     z = np.stack(np.meshgrid(n_arr, a_arr, indexing="ij"), axis=-1)
-    T_tip = manifold.T_needle_tip(z)
-    p_needle = T_tip[..., :3, 3] - offset_m * T_tip[..., :3, 2]
+    T_held = manifold.T_needle_held(z)
+    p_needle = T_held[..., :3, 3] - offset_m * T_held[..., :3, 2]
     T = np.asarray(T_world_needle, dtype=float)
     points = p_needle @ T[:3, :3].T + T[:3, 3]
     scale = scale if scale is not None else CostScale.fit(H_arr)

@@ -8,7 +8,18 @@ sample, eq. (10): h = h_j + w_s h_s with
     h_s(q) = x_hat^T (J J^T)^-1 x_hat = || J^-1 x_hat ||^2                          (eq. 9)
 
 (J is the square 6x6 PSM Jacobian, so the pseudo-inverse of eq. 16 is its inverse), x_hat the unit
-tool twist along the stitch in [m, rad] units. H is the trapezoid rule on the N samples.
+twist of the grasp point along the stitch. H is the trapezoid rule on the N samples.
+
+Grasp point. The kinematics here (IK, J, x_hat) are those of the grasp point, the tool tip moved d
+along the jaws (:attr:`GraspManifold.T_tip_grasp`): the kernel's tool is T_6_tip T_tip_grasp.
+
+Task length. x_hat = x_dot / |x_dot|_L with |x_dot|_L = sqrt(|v|^2 / L^2 + |w|^2). The paper's plain
+vector (``task_length_m=None``) mixes metres and radians as if L = 1 m. On a stitch turning about
+the needle centre |v| = r |w|, so its linear part is r / sqrt(1 + r^2): 0.109 for the paper's
+0.11 m needle, 0.008 for a 26 mm half circle, and h_s is then almost pure rotational
+manipulability. L only rescales x_hat (its direction is that of x_dot): L = r weighs the two
+halves equally and halves h_s on such a stitch; on a stitch with a translation it changes h_s
+sample by sample.
 
 Branches. The jaws are symmetric, so a grasp can be held with the tool turned by pi about its
 approach axis (the "wrist-flipped" solution, q4 + pi and -q5), and the roll q4 may start on any
@@ -154,14 +165,21 @@ class GraspCost:
         *,
         joint_limit_lambda: float = 1.0,
         manipulability_weight: float = 1.0,
+        task_length_m: float | None = None,
     ) -> None:
+        if task_length_m is not None and not (np.isfinite(task_length_m) and task_length_m > 0.0):
+            raise ValueError(f"task_length_m must be a positive length [m] or None, got {task_length_m!r}")
         self.kin = kin
         self.limits = limits
         self.manifold = manifold
         self.stitch = stitch
         self.inv_lambda = 1.0 / joint_limit_lambda
         self.w_manip = manipulability_weight
+        self.task_length_m = task_length_m
+        self.inv_len_sq = 1.0 if task_length_m is None else 1.0 / task_length_m**2
         self._range_sq = (limits.upper - limits.lower) ** 2
+        d_grasp = manifold.grasp_distance_m
+        self._p_6_grasp = np.ascontiguousarray(kin.p_6_tip + d_grasp * kin.R_6_tip[:, 2])
 
     def with_stitch(self, stitch: Stitch) -> GraspCost:
         return GraspCost(
@@ -171,12 +189,15 @@ class GraspCost:
             stitch,
             joint_limit_lambda=1.0 / self.inv_lambda,
             manipulability_weight=self.w_manip,
+            task_length_m=self.task_length_m,
         )
 
     # -------------------------------------------------------------- public API
-    def evaluate(self, z: ArrayLike, *, grad: bool = False) -> CostBatch:
-        """Cost (and gradient) of each grasp in ``z`` (shape (G, 2) or (2,))."""
-        z = self.manifold.check(np.atleast_2d(np.asarray(z, dtype=float)))
+    def evaluate(self, z: ArrayLike, *, grad: bool = False, whole_needle: bool = False) -> CostBatch:
+        """Cost (and gradient) of each grasp in ``z`` (shape (G, 2) or (2,)), within the box of eq. (12);
+        with ``whole_needle`` any n in [0, 1] (the cost map's cells outside the usable range)."""
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        z = self._check_whole_needle(z) if whole_needle else self.manifold.check(z)
         G = len(z)
         H = np.empty(G)
         gradient = np.zeros((G, 2))
@@ -217,9 +238,16 @@ class GraspCost:
         return self._trace(z, branch)
 
     # -------------------------------------------------------------- internals
+    def _check_whole_needle(self, z: Array) -> Array:
+        m = self.manifold
+        whole = GraspManifold(m.radius_m, m.arc_rad, 1.0, m.alpha_min, m.alpha_max, 0.0, m.grasp_distance_m)
+        return whole.check(z)
+
     def _stitch_args(self) -> tuple[object, ...]:
         st, m = self.stitch, self.manifold
-        return (st.T_base_needle, st.v_base, st.w_base, st.weights, m.radius_m, m.arc_rad, R_PAPER_TO_TIP)
+        return (
+            st.T_base_needle, st.v_base, st.w_base, self.inv_len_sq, st.weights, m.radius_m, m.arc_rad, R_PAPER_TO_TIP,
+        )  # fmt: skip
 
     def _kin_args(self) -> tuple[object, ...]:
         k = self.kin
@@ -230,7 +258,7 @@ class GraspCost:
             k.d_offset,
             k.prismatic,
             k.R_6_tip,
-            k.p_6_tip,
+            self._p_6_grasp,
             k.rcm_exclusion_m,
             MAX_JOINT_STEP,
         )

@@ -234,13 +234,14 @@ def _workspace():
 
 
 @_jit
-def _unit_twist(k, tip, T_bn, v_c, w_s, xh):
-    """x_hat of eq. (9) at sample k: [v_c + w x (p_tip - c); w] normalised; returns its norm."""
+def _unit_twist(k, tip, T_bn, v_c, w_s, inv_len_sq, xh):
+    """x_hat of eq. (9) at sample k: x_dot = [v_c + w x (p_tip - c); w] over its norm
+    sqrt(|v|^2 / L^2 + |w|^2) (inv_len_sq = 1 / L^2; 1 is the paper's plain vector); returns the norm."""
     wx, wy, wz = w_s[k, 0], w_s[k, 1], w_s[k, 2]
     cx, cy, cz = _cross(wx, wy, wz, tip[0, 3] - T_bn[k, 0, 3], tip[1, 3] - T_bn[k, 1, 3], tip[2, 3] - T_bn[k, 2, 3])
     xh[0], xh[1], xh[2] = v_c[k, 0] + cx, v_c[k, 1] + cy, v_c[k, 2] + cz
     xh[3], xh[4], xh[5] = wx, wy, wz
-    nrm = math.sqrt(np.sum(xh * xh))
+    nrm = math.sqrt(inv_len_sq * (xh[0] * xh[0] + xh[1] * xh[1] + xh[2] * xh[2]) + wx * wx + wy * wy + wz * wz)
     xh /= nrm
     return nrm
 
@@ -274,7 +275,7 @@ def _grasp_pose(z0, z1, radius, arc, R_p2t, flip, out):
 
 @_jit
 def _branch_pass(
-    z0, z1, flip, T_bn, v_c, w_s, radius, arc, R_p2t,
+    z0, z1, flip, T_bn, v_c, w_s, inv_len_sq, radius, arc, R_p2t,
     kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
     lo, hi, turns_set, stop_when_dead,
     q_path, code_path, jump_path, hs_path, sing_path,
@@ -339,7 +340,7 @@ def _branch_pass(
                 return
         _frames(q, kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, origins, axes, tip, W1, W2, W3)
         _jacobian(origins, axes, tip, prismatic, J)
-        _unit_twist(k, tip, T_bn, v_c, w_s, xh)
+        _unit_twist(k, tip, T_bn, v_c, w_s, inv_len_sq, xh)
         if not _lu(J, LU, piv):
             sing_path[k] = True
             continue
@@ -396,7 +397,7 @@ def _turn_branch(q_path, code_path, jump_path, sing_path, turns, lo, hi, weights
 
 @_jit
 def _gradient(
-    z0, z1, q_path, turns, T_bn, v_c, w_s, weights, radius, arc,
+    z0, z1, q_path, turns, T_bn, v_c, w_s, inv_len_sq, weights, radius, arc,
     kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, lo, hi, inv_lambda, w_manip, out,
 ):  # fmt: skip
     """Exact dH/dz on one feasible branch (see app.grasp.cost for the formulas)."""
@@ -431,7 +432,7 @@ def _gradient(
             _lu_solve(LU, piv, col, tmp)
             dq[:, m] = tmp
         wx, wy, wz = w_s[k, 0], w_s[k, 1], w_s[k, 2]
-        nrm = _unit_twist(k, tip, T_bn, v_c, w_s, xh)
+        nrm = _unit_twist(k, tip, T_bn, v_c, w_s, inv_len_sq, xh)
         _lu_solve(LU, piv, xh, y)
         _lu_solve_t(LU, piv, y, lam)
         # joint-limit term
@@ -446,9 +447,9 @@ def _gradient(
         dhs0 = 0.0
         dhs1 = 0.0
         for m in range(2):
-            # d x_dot = [w x V_lin; 0]; d x_hat = (I - xh xh^T) d x_dot / |x_dot|
+            # d x_dot = [w x V_lin; 0]; d x_hat = (I - xh xh^T W) d x_dot / |x_dot|_W, W = diag(I / L^2, I)
             dvx, dvy, dvz = _cross(wx, wy, wz, V[0, m], V[1, m], V[2, m])
-            proj = xh[0] * dvx + xh[1] * dvy + xh[2] * dvz
+            proj = inv_len_sq * (xh[0] * dvx + xh[1] * dvy + xh[2] * dvz)
             acc = 0.0
             for r in range(6):
                 dxd = (dvx, dvy, dvz, 0.0, 0.0, 0.0)[r]
@@ -508,7 +509,7 @@ def _gradient(
 @_jit
 def _evaluate_one(
     g,
-    z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+    z, want_grad, T_bn, v_c, w_s, inv_len_sq, weights, radius, arc, R_p2t,
     kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
     lo, hi, inv_lambda, w_manip, turns_set,
     H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
@@ -523,7 +524,7 @@ def _evaluate_one(
     sings = np.empty((2, N), dtype=np.bool_)
     for f in range(2):
         _branch_pass(
-            z[g, 0], z[g, 1], f == 1, T_bn, v_c, w_s, radius, arc, R_p2t,
+            z[g, 0], z[g, 1], f == 1, T_bn, v_c, w_s, inv_len_sq, radius, arc, R_p2t,
             kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
             lo, hi, turns_set, True,
             q_paths[f], codes[f], jumps[f], hss[f], sings[f],
@@ -553,7 +554,7 @@ def _evaluate_one(
         failval_out[g] = 0.0
         if want_grad:
             _gradient(
-                z[g, 0], z[g, 1], q_paths[best_f], turns_set[best_t], T_bn, v_c, w_s, weights, radius, arc,
+                z[g, 0], z[g, 1], q_paths[best_f], turns_set[best_t], T_bn, v_c, w_s, inv_len_sq, weights, radius, arc,
                 kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, lo, hi, inv_lambda, w_manip, grad_out[g],
             )  # fmt: skip
     else:
@@ -573,14 +574,14 @@ def _evaluate_one(
 
 @_jit
 def evaluate_grasps_serial(
-    z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+    z, want_grad, T_bn, v_c, w_s, inv_len_sq, weights, radius, arc, R_p2t,
     kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
     lo, hi, inv_lambda, w_manip, turns_set,
     H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
 ):  # fmt: skip
     for g in range(z.shape[0]):
         _evaluate_one(
-            g, z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+            g, z, want_grad, T_bn, v_c, w_s, inv_len_sq, weights, radius, arc, R_p2t,
             kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
             lo, hi, inv_lambda, w_manip, turns_set,
             H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
@@ -589,14 +590,14 @@ def evaluate_grasps_serial(
 
 @nb.njit(cache=True, nogil=True, parallel=True)
 def evaluate_grasps_parallel(
-    z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+    z, want_grad, T_bn, v_c, w_s, inv_len_sq, weights, radius, arc, R_p2t,
     kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
     lo, hi, inv_lambda, w_manip, turns_set,
     H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
 ):  # fmt: skip
     for g in nb.prange(z.shape[0]):
         _evaluate_one(
-            g, z, want_grad, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+            g, z, want_grad, T_bn, v_c, w_s, inv_len_sq, weights, radius, arc, R_p2t,
             kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
             lo, hi, inv_lambda, w_manip, turns_set,
             H_out, grad_out, flip_out, turns_out, fail_out, failval_out,
@@ -619,7 +620,7 @@ def evaluate_grasps(z: Any, *args: Any) -> None:
 
 @_jit
 def _trace_branch(
-    z0, z1, flip, turns, T_bn, v_c, w_s, weights, radius, arc, R_p2t,
+    z0, z1, flip, turns, T_bn, v_c, w_s, inv_len_sq, weights, radius, arc, R_p2t,
     kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step, lo, hi, inv_lambda, w_manip,
     q_out, hj_out, hs_out,
 ):  # fmt: skip
@@ -630,7 +631,7 @@ def _trace_branch(
     jumps = np.empty(N, dtype=np.int64)
     sings = np.empty(N, dtype=np.bool_)
     _branch_pass(
-        z0, z1, flip, T_bn, v_c, w_s, radius, arc, R_p2t,
+        z0, z1, flip, T_bn, v_c, w_s, inv_len_sq, radius, arc, R_p2t,
         kp_alpha, kp_a, kp_th, kp_d, prismatic, R6t, p6t, rcm_excl, max_step,
         lo, hi, np.array([turns], dtype=np.int64), False,
         q_out, codes, jumps, hs_out, sings,

@@ -17,6 +17,21 @@ within a +-90 degree wrist.) So
 R_PAPER_TO_TIP = [[0, 0, 1], [1, 0, 0], [0, 1, 0]] (a cyclic permutation of the axes). The jaws are
 symmetric: the same physical grasp is also held as T_needle_tip RotZ(pi) (tangent along -x_tip),
 which the cost layer treats as a second IK branch.
+
+Where the jaws hold it. The dVRK's tool tip (measured_cp) is the jaw hinge, on the wrist-yaw axis;
+the needle sits a distance d further along the jaws, on the approach axis z_tip:
+
+    T_tip_grasp = Trans(0, 0, d),   T_needle_tip(z) = T_needle_held(z) T_tip_grasp^-1,
+
+T_needle_held(z) being eq. (5)'s grasp frame in the tool-tip axes. With d = 0 (the paper's hinge
+grasp) alpha only turns the wrist-yaw joint about the grasp point; with d > 0 it moves the hinge,
+hence the whole arm. d comes from the instrument (``robots/psm_classic.yaml``, ``grasp``) unless a
+scenario sets it.
+
+Usable range. The box of eq. (12) is n in [n-, n+], alpha in [alpha-, alpha+]: [n-, n+] is the
+needle's usable range (surgical practice keeps the jaws off the swage and the point), [0, 1] for
+the paper's needle. Projection (:meth:`GraspManifold.project`) still finds the nearest point on the
+whole needle, and says whether it lies in that range.
 """
 
 from __future__ import annotations
@@ -45,6 +60,7 @@ class GraspProjection:
     angle_residual_rad: float
     jaw_flipped: bool
     on_arc: bool  # False when the nearest arc point is an end of the needle (n clipped)
+    in_range: bool  # n within the usable range [n-, n+] of the box
 
 
 @dataclass(frozen=True)
@@ -56,20 +72,49 @@ class GraspManifold:
     n_max: float = 1.0
     alpha_min: float = -np.pi / 2
     alpha_max: float = np.pi / 2
+    n_min: float = 0.0
+    grasp_distance_m: float = 0.0  # d: the grasp point's distance along the jaws from the hinge [m]
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.n_min < self.n_max <= 1.0):
+            raise InvalidGraspError(f"the usable range needs 0 <= n- < n+ <= 1, got [{self.n_min}, {self.n_max}]")
+        if not (np.isfinite(self.grasp_distance_m) and self.grasp_distance_m >= 0.0):
+            raise InvalidGraspError(f"grasp_distance_m must be finite and >= 0, got {self.grasp_distance_m!r}")
 
     @classmethod
-    def from_description(cls, needle: NeedleDescription, box: GraspBox) -> GraspManifold:
+    def from_description(
+        cls, needle: NeedleDescription, box: GraspBox, *, grasp_distance_m: float = 0.0
+    ) -> GraspManifold:
         return cls(
             radius_m=needle.radius,
             arc_rad=needle.arc,
-            n_max=box.n_max,
+            n_min=needle.usable_n[0] if box.n_min is None else box.n_min,
+            n_max=needle.usable_n[1] if box.n_max is None else box.n_max,
             alpha_min=float(np.radians(box.alpha_min_deg)),
             alpha_max=float(np.radians(box.alpha_max_deg)),
+            grasp_distance_m=grasp_distance_m,
+        )
+
+    @property
+    def T_tip_grasp(self) -> Array:
+        """The grasp point in the tool-tip frame: Trans(0, 0, d), along the jaws (4x4)."""
+        T = np.eye(4)
+        T[2, 3] = self.grasp_distance_m
+        return T
+
+    def range_reason(self, n: float) -> str | None:
+        """Why a grasp at n is out of the usable range, or None when it is inside."""
+        tol = 1e-12
+        if self.n_min - tol <= n <= self.n_max + tol:
+            return None
+        side = "the swage" if n < self.n_min else "the point"
+        return (
+            f"outside the usable grasp range n in [{self.n_min:g}, {self.n_max:g}] (n = {n:.3f} is too close to {side})"
         )
 
     @property
     def lower(self) -> Array:
-        return np.array([0.0, self.alpha_min])
+        return np.array([self.n_min, self.alpha_min])
 
     @property
     def upper(self) -> Array:
@@ -85,7 +130,7 @@ class GraspManifold:
         tol = 1e-12
         if np.any(z < self.lower - tol) or np.any(z > self.upper + tol):
             raise InvalidGraspError(
-                f"z outside the grasp box: n in [0, {self.n_max:g}], alpha in "
+                f"z outside the grasp box: n in [{self.n_min:g}, {self.n_max:g}], alpha in "
                 f"[{self.alpha_min:.4f}, {self.alpha_max:.4f}] rad; got {np.round(z, 6).tolist()}"
             )
         return z
@@ -108,10 +153,16 @@ class GraspManifold:
         position = np.stack((np.zeros_like(phi), -self.radius_m * c, -self.radius_m * s), axis=-1)
         return make_transform(Rp @ rot_y(z[..., 1]), position)
 
-    def T_needle_tip(self, z: ArrayLike) -> Array:
-        """Grasp frame in the dVRK tool-tip convention: T_needle_grasp(z) R_PAPER_TO_TIP."""
+    def T_needle_held(self, z: ArrayLike) -> Array:
+        """Grasp frame at the grasp point in the dVRK tool-tip axes: T_needle_grasp(z) R_PAPER_TO_TIP."""
         T = self.T_needle_grasp(z)
         T[..., :3, :3] = T[..., :3, :3] @ R_PAPER_TO_TIP
+        return T
+
+    def T_needle_tip(self, z: ArrayLike) -> Array:
+        """The tool tip (jaw hinge) holding the needle at z: T_needle_held(z) T_tip_grasp^-1."""
+        T = self.T_needle_held(z)
+        T[..., :3, 3] -= self.grasp_distance_m * T[..., :3, 2]
         return T
 
     def grasp_jacobian(self, z: ArrayLike) -> Array:
@@ -127,14 +178,15 @@ class GraspManifold:
         return Jg
 
     def project(self, T_needle_tip: ArrayLike) -> GraspProjection:
-        """Nearest grasp to a tool-tip pose given in the needle frame (jaw symmetry included)."""
-        T = np.asarray(T_needle_tip, dtype=float)
+        """Nearest grasp on the whole needle to a tool-tip pose given in the needle frame (jaw symmetry
+        included); the point held is the grasp point, d along the jaws from the tip."""
+        T = np.asarray(T_needle_tip, dtype=float) @ self.T_tip_grasp
         p = T[:3, 3]
         phi = float(np.arctan2(-p[2], -p[1]))
         if phi < -np.pi / 2:  # angles past the tail wrap to just under 2 pi
             phi += 2 * np.pi
         n_raw = phi / self.arc_rad
-        n = float(np.clip(n_raw, 0.0, self.n_max))
+        n = float(np.clip(n_raw, 0.0, 1.0))
         best: GraspProjection | None = None
         for flipped in (False, True):
             R_tip = T[:3, :3] @ (R_JAW_FLIP if flipped else np.eye(3))
@@ -143,11 +195,13 @@ class GraspManifold:
             M = Rp.T @ R_paper  # ~ Ry(alpha) when the tangent is aligned
             alpha = float(np.clip(np.arctan2(M[0, 2], M[2, 2]), self.alpha_min, self.alpha_max))
             z = np.array([n, alpha])
-            Tz = self.T_needle_tip(z)
+            Tz = self.T_needle_held(z)
             R_err = Tz[:3, :3].T @ R_tip
             angle = float(np.arccos(np.clip((np.trace(R_err) - 1.0) / 2.0, -1.0, 1.0)))
             dist = float(np.linalg.norm(Tz[:3, 3] - p))
-            candidate = GraspProjection(z, dist, angle, flipped, bool(0.0 <= n_raw <= self.n_max))
+            candidate = GraspProjection(
+                z, dist, angle, flipped, bool(0.0 <= n_raw <= 1.0), self.range_reason(n) is None
+            )
             if best is None or angle < best.angle_residual_rad:
                 best = candidate
         assert best is not None

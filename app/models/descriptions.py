@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 __all__ = [
     "CostWeights",
     "GraspBox",
+    "GraspGeometry",
     "JointDH",
     "JointLimit",
     "LimitProfile",
@@ -113,12 +114,31 @@ class RangeDeg(_Frozen):
     upper_deg: float
 
 
+class GraspGeometry(_Frozen):
+    """Where the jaws hold a needle: the jaw length and the grasp point's distance along the jaws from
+    the hinge (the tool tip, on the wrist-yaw axis), both along the approach axis z_tip [m]."""
+
+    jaw_length_m: float = Field(gt=0.0, le=0.05)
+    grasp_distance_m: float = Field(ge=0.0)
+    source: str = ""
+
+    @model_validator(mode="after")
+    def _on_the_jaws(self) -> GraspGeometry:
+        if self.grasp_distance_m > self.jaw_length_m:
+            raise ValueError(
+                f"grasp_distance_m ({self.grasp_distance_m}) must lie on the jaws (at most jaw_length_m, "
+                f"{self.jaw_length_m})"
+            )
+        return self
+
+
 class PsmDescription(_Frozen):
     name: str
     kind: Literal["psm"]
     convention: Literal["modified_dh"]
     joints: Annotated[list[JointDH], Field(min_length=6, max_length=6)]
     tool_tip: ToolTip
+    grasp: GraspGeometry
     rcm_exclusion_radius_m: float = Field(ge=0.0)
     jaw: RangeDeg
     limit_profiles: dict[str, LimitProfile] = Field(min_length=1)
@@ -182,11 +202,16 @@ class NeedleDescription(_Frozen):
     arc_deg: float = Field(gt=0.0, le=360.0)
     radius_m: float | None = Field(default=None, gt=0.0, le=1.0)
     arc_length_m: float | None = Field(default=None, gt=0.0, le=2.0)
+    # The usable grasp range, fractions of the arc from the swage (n = 0) towards the point (n = 1).
+    usable_n: Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=2, max_length=2)] = [0.0, 1.0]
+    usable_source: str = ""
 
     @model_validator(mode="after")
     def _one_size(self) -> NeedleDescription:
         if (self.radius_m is None) == (self.arc_length_m is None):
             raise ValueError("give exactly one of radius_m and arc_length_m")
+        if not self.usable_n[0] < self.usable_n[1]:
+            raise ValueError(f"@usable_n: the usable range must be [lower, upper], lower < upper; got {self.usable_n}")
         return self
 
     @property
@@ -237,9 +262,12 @@ class StitchDescription(_Frozen):
 
 
 class GraspBox(_Frozen):
-    """The box of eq. (12): n in [0, n*], alpha in [alpha-, alpha+] (Table I)."""
+    """The box of eq. (12): n in [n-, n+], alpha in [alpha-, alpha+] (Table I has n in [0, n*]).
 
-    n_max: float = Field(default=1.0, gt=0.0, le=1.0)
+    ``n_min``/``n_max`` left out take the needle's usable range (:attr:`NeedleDescription.usable_n`)."""
+
+    n_min: float | None = Field(default=None, ge=0.0, lt=1.0)
+    n_max: float | None = Field(default=None, gt=0.0, le=1.0)
     alpha_min_deg: float = Field(default=-90.0, ge=-180.0)
     alpha_max_deg: float = Field(default=90.0, le=180.0)
 
@@ -247,6 +275,8 @@ class GraspBox(_Frozen):
     def _ordered(self) -> GraspBox:
         if not self.alpha_min_deg < self.alpha_max_deg:
             raise ValueError("alpha_min_deg must be below alpha_max_deg")
+        if self.n_min is not None and self.n_max is not None and not self.n_min < self.n_max:
+            raise ValueError("n_min must be below n_max")
         return self
 
 
@@ -255,6 +285,9 @@ class CostWeights(_Frozen):
 
     joint_limit_lambda: float = Field(default=1.0, gt=0.0)
     manipulability_weight: float = Field(default=1.0, ge=0.0)
+    # Characteristic length L of the task twist in eq. (9): x_hat = x_dot / sqrt(|v|^2 / L^2 + |w|^2).
+    # None: the paper's plain vector (metres and radians mixed, as if L = 1 m); "needle_radius": L = r.
+    task_length_m: Annotated[float, Field(gt=0.0, le=10.0)] | Literal["needle_radius"] | None = None
 
 
 class ScenarioDescription(_Frozen):
@@ -267,6 +300,8 @@ class ScenarioDescription(_Frozen):
     stitch: StitchDescription
     rcm_pose_world: PoseDescription
     grasp_box: GraspBox = GraspBox()
+    # Distance of the grasp point along the jaws [m]; None: the instrument's (PsmDescription.grasp).
+    grasp_distance_m: float | None = Field(default=None, ge=0.0, le=0.05)
     cost: CostWeights = CostWeights()
     z0: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.0, 0.0]
     notes: str = ""

@@ -1,4 +1,7 @@
-"""H over an n x alpha grid with a feasibility mask and, for each infeasible cell, the reason."""
+"""H over an n x alpha grid with a feasibility mask and, for each infeasible cell, the reason.
+
+The grid spans the whole needle, n in [0, 1], so a map shows where the usable range (the box of
+eq. 12) ends: cells outside it are +inf, ``in_range`` False, and their reason says so."""
 
 from __future__ import annotations
 
@@ -22,12 +25,21 @@ class CostMap:
     H: Array  # (K_n, K_a)
     batch: CostBatch
     wall_time_s: float
+    range_reasons: tuple[str | None, ...] = ()  # per n[i]: why it is outside the usable range (None inside)
 
     @property
     def feasible(self) -> Array:
         return np.isfinite(self.H)
 
+    @property
+    def in_range(self) -> Array:
+        """(K_n, K_a) bool: the cell lies in the usable range (the box of eq. 12)."""
+        inside = np.array([r is None for r in self.range_reasons] or [True] * len(self.n))
+        return np.repeat(inside[:, None], len(self.alpha), axis=1)
+
     def reason(self, i: int, j: int) -> str | None:
+        if self.range_reasons and self.range_reasons[i] is not None:
+            return self.range_reasons[i]
         return self.batch.reason(i * len(self.alpha) + j)
 
     def reasons(self) -> list[list[str | None]]:
@@ -46,8 +58,11 @@ def compute_cost_map(cost: GraspCost, grid: int | tuple[int, int] = 32) -> CostM
         raise ValueError("a cost map needs at least 2 x 2 cells")
     start = time.perf_counter()
     m = cost.manifold
-    n = np.linspace(0.0, m.n_max, k_n)
+    n = np.linspace(0.0, 1.0, k_n)
     alpha = np.linspace(m.alpha_min, m.alpha_max, k_a)
     z = np.stack(np.meshgrid(n, alpha, indexing="ij"), axis=-1).reshape(-1, 2)
-    batch = cost.evaluate(z)
-    return CostMap(n, alpha, batch.H.reshape(k_n, k_a), batch, time.perf_counter() - start)
+    batch = cost.evaluate(z, whole_needle=True)
+    range_reasons = tuple(m.range_reason(float(v)) for v in n)
+    H = batch.H.reshape(k_n, k_a).copy()
+    H[[r is not None for r in range_reasons]] = np.inf
+    return CostMap(n, alpha, H, batch, time.perf_counter() - start, range_reasons)

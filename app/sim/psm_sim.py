@@ -13,8 +13,10 @@ joint is saturated: the paper's policy in experiment 1. Saturation is reported p
 Jaw. The jaw angle moves towards its target at most ``jaw_speed_rad_s`` and within the jaw limits.
 When a needle is given and it lies between the jaws (the tool pose within the capture tolerance of
 the needle's grasp manifold, :func:`app.control.grasp_acceptance.accept_grasp`), a closing jaw stops
-at the angle where its faces touch the wire: 2 atan(d / (2 l)) for a wire of diameter d seen at a
-distance l from the jaw hinge, and the needle is then held.
+at the angle where its faces touch the wire: 2 atan(w / (2 l)) for a wire of diameter w seen at the
+grasp point, l = the manifold's grasp distance along the jaws (one value for the optimiser, this
+simulator and acceptance: ``robots/psm_classic.yaml``, ``grasp``), and the needle is then held. The
+paper's hinge grasp (l = 0) holds an ideal wire of no thickness: the jaws close to 0.
 """
 
 from __future__ import annotations
@@ -36,7 +38,6 @@ from app.models.pinocchio_models import TOOL_TIP_FRAME, build_psm_model
 from app.sim.clik import ClikOptions, clik_joint_velocity
 
 __all__ = [
-    "JAW_CONTACT_DISTANCE_M",
     "JAW_SPEED_RAD_S",
     "NEEDLE_WIRE_DIAMETER_M",
     "NeedleInReach",
@@ -47,14 +48,15 @@ __all__ = [
 
 # Approximate, not yet in the needle descriptions: a 3-0 taper needle's wire is about half a millimetre.
 NEEDLE_WIRE_DIAMETER_M = 0.0005
-# Where along the jaws the needle sits, from the hinge: about mid-jaw of a ~10 mm large needle driver.
-JAW_CONTACT_DISTANCE_M = 0.005
 # Jaw slew rate [rad/s]: fast enough to close a fully open jaw in under half a second.
 JAW_SPEED_RAD_S = 3.0
 
 
 def jaw_contact_angle(wire_diameter_m: float, contact_distance_m: float) -> float:
-    """Jaw opening [rad] at which both faces touch a wire of diameter d at distance l from the hinge."""
+    """Jaw opening [rad] at which both faces touch a wire of diameter w at distance l from the hinge
+    (0 at l = 0: the hinge grasp's ideal wire)."""
+    if contact_distance_m <= 0.0:
+        return 0.0
     return 2.0 * math.atan(wire_diameter_m / (2.0 * contact_distance_m))
 
 
@@ -66,14 +68,18 @@ class NeedleInReach:
     T_base_needle: Array
     tolerance: CaptureTolerance = field(default_factory=CaptureTolerance)
     wire_diameter_m: float = NEEDLE_WIRE_DIAMETER_M
-    contact_distance_m: float = JAW_CONTACT_DISTANCE_M
+
+    @property
+    def contact_distance_m(self) -> float:
+        """Where the wire sits along the jaws from the hinge [m]: the manifold's grasp distance."""
+        return self.manifold.grasp_distance_m
 
     @property
     def contact_angle_rad(self) -> float:
         return jaw_contact_angle(self.wire_diameter_m, self.contact_distance_m)
 
     def between_jaws(self, T_base_tip: Array) -> bool:
-        return accept_grasp(self.manifold, self.T_base_needle, T_base_tip, self.tolerance).accepted
+        return accept_grasp(self.manifold, self.T_base_needle, T_base_tip, self.tolerance).between_jaws
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,10 @@ name: paper-exp2
 description: "Selvaggio et al. 2019, experiment 2: a nearby stitch brings the robot close to a singularity"
 needle: paper-sim
 limit_profile: paper
+# The paper's hinge grasp: the needle held at the tool tip, on the wrist-yaw axis (d = 0), over the
+# paper's whole needle (eq. 12 with n in [0, 1]).
+grasp_distance_m: 0.0
+grasp_box: {n_min: 0.0, n_max: 1.0}
 samples: 51
 stitch:
   # The paper moves experiment 1's stitch to y = -0.01. On our PSM placement that stitch only grazes

@@ -9,5 +9,5 @@ stitch:
 rcm_pose_world:
   position_m: [0.0, 0.08, 0.10]
   rpy_deg: [-38.66, 0.0, 0.0]
-z0: [0.0, 0.0]
+z0: [0.3333, 0.0]  # the surgeon's rule of thumb, a third of the way from the swage (app.grasp.rules)
 notes: "Made by tools/make_demo_trajectory.py from sh26-port."

@@ -11,5 +11,5 @@ stitch:
 rcm_pose_world:
   position_m: [0.0, 0.08, 0.10]
   rpy_deg: [-38.66, 0.0, 0.0]
-z0: [0.0, 0.0]
+z0: [0.3333, 0.0]  # the surgeon's rule of thumb, a third of the way from the swage (app.grasp.rules)
 notes: "World frame: tissue surface z = 0, bite along +x. The PSM base (RCM) sits up and to +y; its -z axis (the shaft at zero joints) points at the stitch site."

@@ -27,7 +27,7 @@ def _tool_pose(port: GraspProblem, z: np.ndarray) -> np.ndarray:
 def test_pose_on_the_manifold_is_accepted_with_its_z(port: GraspProblem, rng: np.random.Generator) -> None:
     T_bn = port.stitch.T_base_needle_at(0.0)
     for _ in range(20):
-        z = rng.uniform([0.05, -1.2], [0.95, 1.2])
+        z = rng.uniform([0.15, -1.2], [0.7, 1.2])  # the usable range of the 26 mm needle
         flip = bool(rng.integers(2))
         T = _tool_pose(port, z)
         if flip:
@@ -38,6 +38,19 @@ def test_pose_on_the_manifold_is_accepted_with_its_z(port: GraspProblem, rng: np
         assert result.jaw_flipped == flip
         assert result.position_residual_m < 1e-12 and result.angle_residual_rad < 1e-6
         assert result.message.startswith("accepted")
+
+
+def test_a_grasp_on_the_needle_outside_its_usable_range_is_refused_with_that_reason(port: GraspProblem) -> None:
+    T_bn = port.stitch.T_base_needle_at(0.0)
+    for n, side in ((0.05, "swage"), (0.9, "point")):
+        result = accept_grasp(port.manifold, T_bn, _tool_pose(port, np.array([n, 0.0])))
+        assert result.refusals == (RefusalReason.OUT_OF_RANGE,) and result.between_jaws
+        assert result.z_taken[0] == pytest.approx(n, abs=1e-9)
+        assert "outside the usable grasp range n in [0.15, 0.7]" in result.message and side in result.message
+        with pytest.raises(GraspRefused, match="usable grasp range"):
+            result.raise_if_refused()
+    refused = attempt_grasp(port, T_bn, _tool_pose(port, np.array([0.9, 0.0])), np.zeros(6))
+    assert not refused.acceptance.accepted and refused.execution is None
 
 
 def test_within_tolerance_accepted_beyond_refused_with_distances(port: GraspProblem, rng: np.random.Generator) -> None:
@@ -59,8 +72,9 @@ def test_within_tolerance_accepted_beyond_refused_with_distances(port: GraspProb
     # Turn the tool about the needle normal (not about the tangent, which would just change alpha).
     axis = T[:3, 1]  # y_tip, normal to the tangent
     for angle_deg, ok in ((8.0, True), (14.0, False)):
-        T_rot = T.copy()
+        T_rot = T @ port.manifold.T_tip_grasp  # turned about the point held, d along the jaws
         T_rot[:3, :3] = pin.exp3(math.radians(angle_deg) * axis) @ T[:3, :3]
+        T_rot = T_rot @ np.linalg.inv(port.manifold.T_tip_grasp)
         result = accept_grasp(port.manifold, T_bn, T_rot)
         assert result.angle_residual_deg == pytest.approx(angle_deg, abs=0.5)
         assert result.accepted is ok
@@ -74,7 +88,7 @@ def test_within_tolerance_accepted_beyond_refused_with_distances(port: GraspProb
 
 def test_accepted_grasp_runs_the_stitch_on_the_psm_branch(port: GraspProblem) -> None:
     T_bn = port.stitch.T_base_needle_at(0.0)
-    z_good = np.array([0.1088, -0.4432])  # near the optimum of sh26-port: a clean stitch
+    z_good = np.array([0.2, -0.366])  # near the optimum of sh26-port: a clean stitch
     T, q = psm_grasp_pose(port, z_good, T_bn)
     attempt = attempt_grasp(port, T_bn, T, q)
     assert attempt.acceptance.accepted and attempt.execution is not None

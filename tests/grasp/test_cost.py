@@ -11,7 +11,8 @@ from app.grasp.manifold import R_JAW_FLIP
 
 
 def reference_H(problem: GraspProblem, z: np.ndarray, branch: Branch) -> float:
-    """Eqs. (8)-(11) written directly with the numpy kinematics (an independent oracle)."""
+    """Eqs. (8)-(11) written directly with the numpy kinematics (an independent oracle), the task being the
+    grasp point's (d along the jaws from the tool tip) and x_hat normalised with the cost's task length L."""
     st, kin, lim = problem.stitch, problem.kin, problem.limits
     T_nt = problem.manifold.T_needle_tip(z)
     if branch.jaw_flipped:
@@ -26,9 +27,12 @@ def reference_H(problem: GraspProblem, z: np.ndarray, branch: Branch) -> float:
     rng = lim.upper - lim.lower
     h_j = np.sum(rng**2 / ((lim.upper - q) * (q - lim.lower)), axis=1) / problem.scenario.cost.joint_limit_lambda
     J = kin.jacobian(kin.frames(q))
-    v = st.v_base + np.cross(st.w_base, T[:, :3, 3] - st.T_base_needle[:, :3, 3])
+    p_grasp = T[:, :3, 3] + problem.manifold.grasp_distance_m * T[:, :3, 2]
+    J[:, :3, :] += np.cross(J[:, 3:, :], (p_grasp - T[:, :3, 3])[:, :, None], axis=1)  # v_g = v + w x (p_g - p)
+    v = st.v_base + np.cross(st.w_base, p_grasp - st.T_base_needle[:, :3, 3])
     x = np.concatenate((v, st.w_base), axis=1)
-    x_hat = x / np.linalg.norm(x, axis=1, keepdims=True)
+    L = 1.0 if problem.cost.task_length_m is None else problem.cost.task_length_m
+    x_hat = x / np.sqrt(np.sum(v**2, axis=1) / L**2 + np.sum(st.w_base**2, axis=1))[:, None]
     h_s = np.array([x_hat[k] @ np.linalg.inv(J[k] @ J[k].T) @ x_hat[k] for k in range(len(q))])
     return float(np.trapezoid(h_j + problem.scenario.cost.manipulability_weight * h_s, st.s))
 
@@ -42,9 +46,13 @@ def _feasible_grasps(problem: GraspProblem, rng: np.random.Generator, count: int
     return good[:count]
 
 
-@pytest.mark.parametrize("scenario", ["paper-exp1", "sh26-port"])
-def test_kernel_matches_the_numpy_reference(scenario: str, rng) -> None:
-    problem = GraspProblem.from_name(scenario)
+# The paper's hinge grasp with its plain x_hat; the instrument's mid-jaw grasp with both task lengths.
+TASKS = [("paper-exp1", None), ("sh26-port", None), ("sh26-port", "needle_radius"), ("sh26-demo", "needle_radius")]
+
+
+@pytest.mark.parametrize(("scenario", "task_length"), TASKS)
+def test_kernel_matches_the_numpy_reference(scenario: str, task_length: str | None, rng) -> None:
+    problem = GraspProblem.from_name(scenario).with_task_length(task_length)
     for z in _feasible_grasps(problem, rng, 10):
         batch = problem.cost.evaluate(z)
         branch = batch.branch(0)
@@ -52,9 +60,9 @@ def test_kernel_matches_the_numpy_reference(scenario: str, rng) -> None:
         assert batch.H[0] == pytest.approx(reference_H(problem, z, branch), rel=1e-10)
 
 
-@pytest.mark.parametrize("scenario", ["paper-exp1", "sh26-port"])
-def test_gradient_matches_central_differences(scenario: str, rng) -> None:
-    problem = GraspProblem.from_name(scenario)
+@pytest.mark.parametrize(("scenario", "task_length"), TASKS)
+def test_gradient_matches_central_differences(scenario: str, task_length: str | None, rng) -> None:
+    problem = GraspProblem.from_name(scenario).with_task_length(task_length)
     cost = problem.cost
     h = 1e-6
     checked = 0

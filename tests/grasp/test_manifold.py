@@ -74,6 +74,32 @@ def test_projection_recovers_the_grasp(n: float, alpha: float, flipped: bool) ->
     assert proj.jaw_flipped == flipped
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 1.0), st.floats(-1.5, 1.5), st.booleans())
+def test_projection_through_a_mid_jaw_grasp_recovers_the_grasp(n: float, alpha: float, flipped: bool) -> None:
+    held = GraspManifold(radius_m=0.01, arc_rad=np.pi, grasp_distance_m=0.005)
+    T = held.T_needle_tip([n, alpha])
+    # The tool tip (hinge) is 5 mm back along the approach from the point held.
+    np.testing.assert_allclose(T[:3, 3] + 0.005 * T[:3, 2], held.T_needle_held([n, alpha])[:3, 3], atol=1e-15)
+    if flipped:
+        T[:3, :3] = T[:3, :3] @ np.diag([-1.0, -1.0, 1.0])
+    proj = held.project(T)
+    np.testing.assert_allclose(proj.z, [n, alpha], atol=1e-9)
+    assert proj.position_residual_m < 1e-12 and proj.jaw_flipped == flipped
+    assert HALF.project(T).position_residual_m == pytest.approx(0.005, abs=1e-9)  # a hinge grasp misses by d
+
+
+def test_projection_says_whether_the_grasp_is_in_the_usable_range() -> None:
+    usable = GraspManifold(radius_m=0.01, arc_rad=np.pi, n_min=0.15, n_max=0.7)
+    assert usable.project(usable.T_needle_tip([0.4, 0.0])).in_range
+    outside = usable.project(usable.T_needle_tip([0.05, 0.0]))
+    assert outside.on_arc and not outside.in_range and outside.z[0] == pytest.approx(0.05)
+    assert "too close to the swage" in str(usable.range_reason(0.05))
+    assert "too close to the point" in str(usable.range_reason(0.9))
+    with pytest.raises(InvalidGraspError, match=r"n in \[0.15, 0.7\]"):
+        usable.check([0.9, 0.0])
+
+
 def test_projection_reports_residuals_of_an_offset_pose() -> None:
     T = HALF.T_needle_tip([0.5, 0.2])
     T[:3, 3] += T[:3, 2] * 0.003  # 3 mm along the approach

@@ -16,7 +16,7 @@ def test_cost_map_layout_mask_and_reasons(port) -> None:
     i, j = 4, 7
     direct = port.cost.evaluate([cmap.n[i], cmap.alpha[j]])
     assert cmap.H[i, j] == pytest.approx(direct.H[0]) or (np.isinf(cmap.H[i, j]) and np.isinf(direct.H[0]))
-    infeasible = np.argwhere(~cmap.feasible)
+    infeasible = np.argwhere(~cmap.feasible & cmap.in_range)
     assert len(infeasible) > 0 and np.any(cmap.feasible)
     for a, b in infeasible[:10]:
         assert "joint" in cmap.reason(a, b) or "unreachable" in cmap.reason(a, b)
@@ -24,10 +24,25 @@ def test_cost_map_layout_mask_and_reasons(port) -> None:
         assert cmap.reason(a, b) is None
 
 
+def test_cost_map_spans_the_whole_needle_and_marks_cells_outside_the_usable_range(port) -> None:
+    cmap = compute_cost_map(port.cost, (21, 5))
+    assert cmap.n[0] == 0.0 and cmap.n[-1] == 1.0
+    lo, hi = port.manifold.n_min, port.manifold.n_max
+    outside = (cmap.n < lo - 1e-9) | (cmap.n > hi + 1e-9)
+    assert np.array_equal(~cmap.in_range[:, 0], outside) and outside.sum() == 3 + 6  # n < 0.15 and n > 0.7
+    assert not np.any(cmap.feasible[outside])
+    for i in np.flatnonzero(outside):
+        side = "swage" if cmap.n[i] < lo else "point"
+        assert f"outside the usable grasp range n in [{lo:g}, {hi:g}]" in str(cmap.reason(i, 0))
+        assert f"too close to the {side}" in str(cmap.reason(i, 0))
+
+
 def test_global_minimum_beats_every_cell_of_a_fine_map(port) -> None:
     result = global_optimise(port.cost, grid=24)
     fine = compute_cost_map(port.cost, 64)
     assert result.best is not None
+    for minimum in result.minima:  # never outside the usable range (the box of eq. 12)
+        assert port.manifold.n_min <= minimum.z[0] <= port.manifold.n_max
     assert np.min(fine.H) + 1e-9 >= result.best.H
     H = [m.H for m in result.minima]
     assert sorted(H) == H

@@ -357,9 +357,11 @@ def test_hand_command_moves_the_mtm_and_the_psm_follows(sim: SimBus) -> None:
 def test_a_grasp_after_a_needle_nudge_closes_on_the_needle_where_it_is(sim: SimBus) -> None:
     from app.bus.schemas import NeedleNudge, Reset
     from app.services.sim import NUDGE, RESET
-    from app.sim.psm_sim import JAW_CONTACT_DISTANCE_M, NEEDLE_WIRE_DIAMETER_M, jaw_contact_angle
+    from app.sim.psm_sim import NEEDLE_WIRE_DIAMETER_M, jaw_contact_angle
 
-    contact_rad = jaw_contact_angle(NEEDLE_WIRE_DIAMETER_M, JAW_CONTACT_DISTANCE_M)
+    # paper-exp1 (the service's scenario here) holds the needle at the hinge: the jaws close to 0, not past it.
+    grasp_distance_m = GraspProblem.from_name("paper-exp1").manifold.grasp_distance_m
+    contact_rad = jaw_contact_angle(NEEDLE_WIRE_DIAMETER_M, grasp_distance_m)
     shift_m = np.array([0.003, -0.002, 0.0])  # 3.6 mm: the start pose is beyond the 2 mm capture tolerance
     with (
         declare_publisher(sim.session, APP.command("reset"), RESET, qos=EVENT) as reset,

@@ -27,7 +27,7 @@ def test_min_jerk_at_one_time_is_the_same_law() -> None:
 
 
 def test_feasible_grasp_is_tracked_without_saturation(port) -> None:
-    res = projected_gradient_descent(port.cost, [0.1, -0.44])
+    res = projected_gradient_descent(port.cost, [0.2, -0.4])
     execution = execute_grasp(port, res.z)
     summary = execution.summary()
     assert not summary["joint_limit_hit"]
