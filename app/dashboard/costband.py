@@ -4,7 +4,8 @@ A cell sits at the grasp point p(n) moved back along the tool's approach axis: p
 with z_tip from :meth:`~app.grasp.manifold.GraspManifold.T_needle_held` (the point the jaws hold).
 Over alpha in [alpha-, alpha+] that is a half-ring of radius d around the wire, so the band reads as
 "come in from here": the colour at a spot of the ring is the cost of approaching the needle from that
-side at that point.
+side at that point. Cells outside the needle's usable grasp range (``usable_n`` of the manifold, the box
+of eq. 12) are marked ``in_range`` False: the painter draws them apart, as out of range.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ class CostBand:
     colors: Array  # (K_n, K_a, 3) uint8
     feasible: Array  # (K_n, K_a) bool; False cells are drawn in INFEASIBLE_RGB
     scale: CostScale
+    in_range: Array  # (K_n, K_a) bool; False: outside the usable grasp range (drawn as out of range)
 
 
 def cost_band(
@@ -51,6 +53,8 @@ def cost_band(
     p_needle = T_held[..., :3, 3] - offset_m * T_held[..., :3, 2]
     T = np.asarray(T_world_needle, dtype=float)
     points = p_needle @ T[:3, :3].T + T[:3, 3]
-    scale = scale if scale is not None else CostScale.fit(H_arr)
+    in_range = np.array([[manifold.range_reason(float(v)) is None] * len(a_arr) for v in n_arr], dtype=bool)
+    in_range = in_range.reshape(len(n_arr), len(a_arr))
+    scale = scale if scale is not None else CostScale.fit(np.where(in_range, H_arr, np.inf))
     colors, feasible = scale.colors(H_arr)
-    return CostBand(points, colors, feasible, scale)
+    return CostBand(points, colors, feasible & in_range, scale, in_range)

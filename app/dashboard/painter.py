@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike
 from app.bus.schemas import Costmap, Optimum
 from app.dashboard.costband import cost_band
 from app.dashboard.force import ForceArrow
+from app.dashboard.heatmap import OUT_OF_RANGE_RGB
 from app.dashboard.instrument import InstrumentGeometry, gripper_geometry
 from app.dashboard.needle import needle_arc_world, stitch_tip_path_world, tube_mesh
 from app.dashboard.site import tissue_pad
@@ -161,14 +162,20 @@ class ScenePainter:
                 self.handles.pop(name).remove()
         for name, z, rgb, thickness in zs:
             z_arr = problem.manifold.clip(np.asarray(z, dtype=float))
-            ghost = gripper_geometry(problem.manifold.T_needle_tip(z_arr), jaw_rad=0.0)
+            T_tip = problem.manifold.T_needle_tip(z_arr)  # the hinge, d behind the point held
+            ghost = gripper_geometry(T_tip, jaw_rad=0.0, jaw_length_m=problem.psm.grasp.jaw_length_m)
             self._put(name, self.scene.add_line_segments(name, ghost.segments(), rgb, thickness=thickness))
 
     def update_costmap(self, costmap: Costmap, problem: GraspProblem) -> None:
         band = cost_band(problem.manifold, costmap.n, costmap.alpha, costmap.H, T_world_needle=np.eye(4))
-        ok = band.feasible.reshape(-1)
-        points, colors = band.points_world.reshape(-1, 3), band.colors.reshape(-1, 3)
-        cells = (("/needle/costband/feasible", ok, "circle"), ("/needle/costband/infeasible", ~ok, "diamond"))
+        ok, inside = band.feasible.reshape(-1), band.in_range.reshape(-1)
+        points, colors = band.points_world.reshape(-1, 3), band.colors.reshape(-1, 3).copy()
+        colors[~inside] = OUT_OF_RANGE_RGB
+        cells = (
+            ("/needle/costband/feasible", ok, "circle"),
+            ("/needle/costband/infeasible", ~ok & inside, "diamond"),
+            ("/needle/costband/out_of_range", ~inside, "square"),
+        )
         for name, mask, shape in cells:
             if np.any(mask):
                 cloud = self.scene.add_point_cloud(

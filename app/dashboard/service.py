@@ -55,7 +55,7 @@ from app.dashboard.commands import CommandHandlers, Outcome
 from app.dashboard.driving import DriveControls
 from app.dashboard.errors import DashboardError
 from app.dashboard.force import force_arrow, guidance_text
-from app.dashboard.heatmap import heat_map
+from app.dashboard.heatmap import OUT_OF_RANGE_RGB, heat_map
 from app.dashboard.instrument import InstrumentGeometry, instrument_geometry
 from app.dashboard.lockdown import refuse_share_links
 from app.dashboard.painter import ScenePainter
@@ -64,6 +64,7 @@ from app.dashboard.plots import LivePlots
 from app.dashboard.roles import Role, role_of, user_of
 from app.dashboard.site import initial_camera
 from app.dashboard.stitch_preview import StitchPlayback
+from app.grasp.manifold import GraspManifold
 from app.grasp.problem import GraspProblem
 from app.kinematics.se3 import transform_inverse
 from app.models.registry import list_scenarios
@@ -476,11 +477,13 @@ class Dashboard:
             alternatives=[a.z for a in o.alternatives] if o is not None else (),
             current=self.current_z,
             path=[it.z for it in o.history] if o is not None else (),
+            usable_n=(self.problem.manifold.n_min, self.problem.manifold.n_max),
         )
         self.heatmap_image.image = image.image
         legend = " ".join(f"<span style='color:rgb{rgb}'>&#9632;</span> {h:.3g}" for h, rgb in image.scale.legend(5))
         self.legend.content = (
             f"H (eq. 8), low to high: {legend} &nbsp; <span style='color:rgb(215,38,38)'>&#9632;</span> infeasible"
+            + _range_legend(self.problem.manifold)
         )
 
     def run(self) -> None:
@@ -539,3 +542,14 @@ def main(
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def _range_legend(manifold: GraspManifold) -> str:
+    """The heat map's legend entry for cells outside the usable grasp range (none on the whole needle)."""
+    if manifold.n_min <= 0.0 and manifold.n_max >= 1.0:
+        return ""
+    grey = "rgb" + str(OUT_OF_RANGE_RGB)
+    return (
+        f" &nbsp; <span style='color:{grey}'>&#9632;</span> out of range: outside the usable grasp range "
+        f"n in [{manifold.n_min:g}, {manifold.n_max:g}] (too close to the swage or the point)"
+    )

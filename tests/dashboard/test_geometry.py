@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from app.dashboard.colors import INFEASIBLE_RGB, CostScale, relative_luminance
 from app.dashboard.costband import cost_band
 from app.dashboard.force import ARROW_M_PER_N, force_arrow
-from app.dashboard.heatmap import OPTIMUM_RGB, PATH_RGB, heat_map
+from app.dashboard.heatmap import OPTIMUM_RGB, OUT_OF_RANGE_RGB, PATH_RGB, heat_map
 from app.dashboard.instrument import JAW_LENGTH_M, gripper_geometry, instrument_geometry
 from app.dashboard.needle import needle_arc_world, stitch_tip_path_world, tube_mesh
 from app.dashboard.site import tissue_pad
@@ -46,7 +48,9 @@ def test_ghost_gripper_jaw_axis_is_the_needle_tangent(port: GraspProblem, rng: n
         p_minus = m.T_needle_grasp([z[0] - h, z[1]])[:3, 3]
         tangent = (p_plus - p_minus) / np.linalg.norm(p_plus - p_minus)
         assert abs(abs(float(ghost.hinge_axis_world @ tangent)) - 1.0) < 1e-8
-        np.testing.assert_allclose(ghost.hinge_world, m.T_needle_grasp(z)[:3, 3], atol=1e-12)  # jaws on the needle
+        approach = m.T_needle_tip(z)[:3, 2]
+        assert m.grasp_distance_m == 0.005  # the hinge sits mid-jaw behind the needle: it is held between the jaws
+        np.testing.assert_allclose(ghost.hinge_world + 0.005 * approach, m.T_needle_grasp(z)[:3, 3], atol=1e-12)
         for jaw in ghost.jaws_world:  # closed jaws run along the approach, perpendicular to the needle
             assert np.linalg.norm(jaw[1] - jaw[0]) == pytest.approx(JAW_LENGTH_M)
             assert abs(float((jaw[1] - jaw[0]) @ tangent)) < 1e-9
@@ -87,7 +91,8 @@ def test_infeasible_cells_are_flagged_on_the_band_and_the_map(port: GraspProblem
     n, alpha = np.linspace(0, 1, 5), np.linspace(-1, 1, 4)
     H: list[list[float | None]] = [[float(i + j) for j in range(4)] for i in range(5)]
     H[1][2], H[3][0] = None, float("nan")
-    band = cost_band(port.manifold, n, alpha, H, T_world_needle=np.eye(4))
+    whole_needle = dataclasses.replace(port.manifold, n_min=0.0, n_max=1.0)
+    band = cost_band(whole_needle, n, alpha, H, T_world_needle=np.eye(4))
     assert (~band.feasible).sum() == 2 and not band.feasible[1, 2] and not band.feasible[3, 0]
     assert tuple(band.colors[1, 2]) == INFEASIBLE_RGB
     assert all(tuple(band.colors[i, j]) != INFEASIBLE_RGB for i in range(5) for j in range(4) if band.feasible[i, j])
@@ -135,8 +140,23 @@ def test_the_first_camera_frames_the_needle_from_above_beside_the_shaft(port: Gr
 def test_band_cells_sit_behind_the_grasp_along_the_approach(port: GraspProblem) -> None:
     n, alpha = np.array([0.3]), np.array([0.4])
     band = cost_band(port.manifold, n, alpha, [[1.0]], T_world_needle=np.eye(4), offset_m=0.002)
-    T = port.manifold.T_needle_tip([0.3, 0.4])
+    T = port.manifold.T_needle_held([0.3, 0.4])  # the point the jaws hold, not the hinge 5 mm behind it
     np.testing.assert_allclose(band.points_world[0, 0], T[:3, 3] - 0.002 * T[:3, 2], atol=1e-12)
+
+
+def test_cells_outside_the_usable_range_are_drawn_out_of_range_with_the_reason(port: GraspProblem) -> None:
+    n, alpha = np.linspace(0, 1, 5), np.linspace(-1, 1, 4)  # n = 0 and 0.75, 1 lie outside [0.15, 0.7]
+    H = [[1.0 + i + j for j in range(4)] for i in range(5)]
+    band = cost_band(port.manifold, n, alpha, H, T_world_needle=np.eye(4))
+    assert band.in_range[:, 0].tolist() == [False, True, True, False, False]
+    assert not band.feasible[~band.in_range].any() and band.feasible[band.in_range].all()
+    hm = heat_map(n, alpha, H, cell_px=8, usable_n=(port.manifold.n_min, port.manifold.n_max))
+    row, col = hm.pixel_of((n[4], alpha[1]))
+    cell = hm.image[row - 4 : row + 4, col - 4 : col + 4].reshape(-1, 3)
+    assert (cell == OUT_OF_RANGE_RGB).all(axis=1).sum() > 32
+    assert hm.reason(4, 1) == "outside the usable grasp range n in [0.15, 0.7] (too close to the point)"
+    assert "swage" in str(hm.reason(0, 0)) and hm.reason(2, 3) is None
+    assert hm.scale.H_max == pytest.approx(1.0 + 2 + 3)  # the colour scale spans the usable cells only
 
 
 def test_force_arrow_is_scaled_coloured_and_labelled() -> None:
