@@ -105,35 +105,60 @@ def _cmd_fk(args: argparse.Namespace) -> None:
     )
 
 
-def _problem(name: str, samples: int | None = None, *, timed: bool = False) -> Any:
+def _problem(
+    name: str, samples: int | None = None, *, timed: bool = False, task_length: float | str | None = None
+) -> Any:
     """The scenario's problem; ``timed``: with the compiled kernel loaded first, so that the command's
-    reported wall times exclude loading it."""
+    reported wall times exclude loading it; ``task_length``: x_hat's L ("paper", "needle_radius" or metres;
+    None: the scenario's)."""
     from app.grasp import GraspProblem
 
     problem = GraspProblem.from_name(name, samples=samples)
+    if task_length is not None:
+        problem = problem.with_task_length(None if task_length == "paper" else task_length)
     if timed:
         problem.cost.evaluate(problem.manifold.clip(problem.z0), grad=True)
         problem.cost.evaluate(np.tile(problem.manifold.lower, (64, 1)))  # the threaded variant too
     return problem
 
 
+def _task_length(text: str) -> float | str:
+    """x_hat's L from the command line: "paper", "needle_radius" or a length in metres."""
+    if text in ("paper", "needle_radius"):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--task-length must be paper, needle_radius or metres, got {text!r}"
+        ) from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"--task-length must be a positive length [m], got {text!r}")
+    return value
+
+
 def _cmd_cost(args: argparse.Namespace) -> None:
-    problem = _problem(args.scenario, args.samples)
+    problem = _problem(args.scenario, args.samples, task_length=args.task_length)
     z = np.array(args.z, dtype=float)
     batch = problem.cost.evaluate(z, grad=args.grad)
     results = []
     for g in range(len(z)):
         branch = batch.branch(g)
-        results.append(
-            {
-                "z": z[g],
-                "H": batch.H[g],
-                "feasible": bool(batch.feasible[g]),
-                "grad": batch.grad[g] if batch.grad is not None and batch.feasible[g] else None,
-                "reason": batch.reason(g),
-                "branch": branch.as_dict() if branch else None,
-            }
-        )
+        result = {
+            "z": z[g],
+            "H": batch.H[g],
+            "feasible": bool(batch.feasible[g]),
+            "grad": batch.grad[g] if batch.grad is not None and batch.feasible[g] else None,
+            "reason": batch.reason(g),
+            "branch": branch.as_dict() if branch else None,
+        }
+        if args.joints:
+            # The joint path (samples x 6) on the branch used: the cheapest feasible one, else the one a
+            # robot would follow (null from the first unreachable sample).
+            path = problem.cost.trajectory(z[g], branch)
+            result["q_path"] = path.q
+            result["q_path_branch"] = path.branch.as_dict()
+        results.append(result)
     _emit(
         {"scenario": args.scenario, "samples": problem.stitch.n_samples, "results": results},
         args.json,
@@ -145,7 +170,7 @@ def _cmd_optimise(args: argparse.Namespace) -> None:
     from app.optimiser import global_optimise, projected_gradient_descent
     from app.sim.experiments import optimisation_summary
 
-    problem = _problem(args.scenario, args.samples, timed=True)
+    problem = _problem(args.scenario, args.samples, timed=True, task_length=args.task_length)
     z0 = np.array(args.z0 if args.z0 is not None else problem.z0)
     if args.global_search:
         result = global_optimise(problem.cost, grid=args.grid)
@@ -173,7 +198,7 @@ def _cmd_optimise(args: argparse.Namespace) -> None:
 def _cmd_costmap(args: argparse.Namespace) -> None:
     from app.optimiser import compute_cost_map
 
-    problem = _problem(args.scenario, args.samples, timed=True)
+    problem = _problem(args.scenario, args.samples, timed=True, task_length=args.task_length)
     cmap = compute_cost_map(problem.cost, args.grid)
     payload: dict[str, Any] = {
         "scenario": args.scenario,
@@ -384,11 +409,19 @@ def build_parser() -> argparse.ArgumentParser:
     def scenario_args(p: argparse.ArgumentParser) -> None:
         p.add_argument("--scenario", required=True)
         p.add_argument("--samples", type=_positive_int, default=None, help="stitch samples N (default: the scenario's)")
+        p.add_argument(
+            "--task-length",
+            type=_task_length,
+            default=None,
+            metavar="L",
+            help="x_hat's characteristic length: paper (the plain vector), needle_radius, or metres",
+        )
 
     p = add("cost", _cmd_cost, "cost H(z) (and gradient) of grasps")
     scenario_args(p)
     p.add_argument("--z", type=_z_pair, action="append", required=True, metavar="N,ALPHA")
     p.add_argument("--grad", action="store_true")
+    p.add_argument("--joints", action="store_true", help="each result's joint path q_path (samples x 6)")
 
     p = add("optimise", _cmd_optimise, "find the optimal grasp z*")
     scenario_args(p)

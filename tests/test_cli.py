@@ -44,6 +44,26 @@ def test_cost_reports_feasibility_gradient_and_reason() -> None:
     assert start["feasible"] is True and start["H"] > 0 and len(start["grad"]) == 2 and start["reason"] is None
 
 
+def test_cost_joints_give_the_joint_path_alpha_moves_on_a_mid_jaw_grasp() -> None:
+    out = run_cli("cost", "--scenario", "sh26-port", "--z", "0.4,-0.5", "--z", "0.4,0.5", "--joints", "--json")
+    a, b = (np.array(r["q_path"], dtype=float) for r in out["results"])
+    assert a.shape == (out["samples"], 6)
+    for r in out["results"]:  # on the branch used: the cost's when feasible
+        assert r["q_path_branch"] == r["branch"] or not r["feasible"]
+    assert np.all(np.degrees(np.max(np.abs(b - a), axis=0)[[0, 1, 3, 4]]) > 0.5)  # q1, q2, q4, q5 all move
+    hinge = run_cli("cost", "--scenario", "paper-exp1", "--z", "0,-0.4", "--z", "0,0.6", "--joints", "--json")
+    a, b = (np.array(r["q_path"], dtype=float) for r in hinge["results"])
+    assert np.max(np.abs(b - a)[:, :5]) < 1e-9  # the paper's hinge grasp: alpha turns q6 only
+
+
+def test_task_length_option_rescales_the_manipulability_term() -> None:
+    args = ("cost", "--scenario", "sh26-port", "--z", "0.4,0.2", "--json")
+    paper, radius = run_cli(*args), run_cli(*args, "--task-length", "needle_radius")
+    assert run_cli(*args, "--task-length", "paper")["results"][0]["H"] == paper["results"][0]["H"]
+    assert radius["results"][0]["H"] < paper["results"][0]["H"]  # h_s about halved: |x|_L = sqrt(2) |w| at L = r
+    assert "positive length" in run_cli(*args, "--task-length", "-1", expect=2)["stderr"]
+
+
 def test_optimise_local_and_global_fields() -> None:
     local = run_cli("optimise", "--scenario", "paper-exp1", "--z0", "0,0", "--json")
     for field in (
@@ -63,6 +83,7 @@ def test_optimise_local_and_global_fields() -> None:
     glob = run_cli("optimise", "--scenario", "sh26-port", "--global", "--json")
     assert len(glob["local_minima"]) >= 2
     assert glob["H_opt"] == pytest.approx(min(m["H"] for m in glob["local_minima"]))
+    assert all(0.15 <= m["z"][0] <= 0.7 for m in glob["local_minima"])  # the 26 mm needle's usable range
 
 
 def test_costmap_json_and_png(tmp_path: Path) -> None:
@@ -79,6 +100,7 @@ def test_costmap_json_and_png(tmp_path: Path) -> None:
     [
         (("cost", "--scenario", "nope", "--z", "0,0", "--json"), "unknown scenario 'nope'"),
         (("cost", "--scenario", "paper-exp1", "--z", "2,0", "--json"), "outside the grasp box"),
+        (("cost", "--scenario", "sh26-port", "--z", "0.9,0", "--json"), "outside the grasp box: n in [0.15, 0.7]"),
         (("cost", "--scenario", "paper-exp1", "--z", "nan,0", "--json"), "finite"),
         (("fk", "psm", "--q", "0", "0", "nan", "0", "0", "0", "--json"), "finite"),
     ],
