@@ -2,10 +2,12 @@
 
 1. A grasp that drives the roll joint into its limit: with saturation the tip leaves the path.
 2. A nearby stitch that brings the robot close to a singularity: large joint speeds.
-3. From z0 on experiment 1's stitch the optimiser finds z*, whose stitch touches no limit and whose
-   peak joint speed is far below experiment 2's. Then the reach-to-grasp episode of
-   :mod:`app.sim.episode` (Fig. 7c): a simulated hand intending ``EXP3_INTENDED_GRASP`` reaches with
-   and without guidance to z*; the grasp each takes and the stitch that follows are reported.
+3. From z0 on experiment 1's stitch the optimiser finds z*, whose stitch touches no limit. Then the
+   reach-to-grasp episode of :mod:`app.sim.episode` (Fig. 7c): a simulated hand intending
+   ``EXP3_INTENDED_GRASP`` reaches with and without guidance to z*; the grasp each takes and the
+   stitch that follows are reported. Then the comparison of :mod:`app.sim.comparisons` on experiment
+   1's own stitch (at the paper's pace and at :data:`PACED_DURATION_S`) and on the realistic
+   scenarios :data:`REALISTIC_COMPARISONS`: which grasps a surgeon might make need a re-grasp.
 """
 
 from __future__ import annotations
@@ -19,13 +21,18 @@ import numpy as np
 from app.errors import NeedleGuideError
 from app.grasp.problem import GraspProblem
 from app.optimiser.descent import DescentResult, projected_gradient_descent
+from app.optimiser.global_search import global_optimise
+from app.sim.comparisons import comparison_block, with_duration
 from app.sim.episode import EpisodeConfig, grasp_pose_distance, run_episode
 from app.sim.stitch_execution import GraspExecution, execute_grasp
 
 __all__ = [
     "EXP3_INTENDED_GRASP",
     "EXPERIMENTS",
+    "PACED_DURATION_S",
+    "REALISTIC_COMPARISONS",
     "ExperimentSpec",
+    "comparisons",
     "guidance_episodes",
     "optimisation_summary",
     "run_experiment",
@@ -36,6 +43,10 @@ __all__ = [
 # lies outside the 10 degree capture tolerance of the paper's z* = [0, -0.138] and the cue shows.
 EXP3_INTENDED_GRASP = (0.0, 0.5)
 EPISODE_SERIES_RATE_HZ = 100.0
+# The stitch of experiment 1 executed over 2 s (sh26-port's pace) besides the paper's 1 s: the paper's
+# 11 cm needle turned through 180 deg in 1 s drives the outer yaw past the dVRK's 180 deg/s whatever the grasp.
+PACED_DURATION_S = 2.0
+REALISTIC_COMPARISONS = ("sh26-port", "ps2-port")  # the 26 mm 1/2-circle and the 19 mm 3/8-circle needle
 
 
 @dataclass(frozen=True)
@@ -125,6 +136,29 @@ def guidance_episodes(
     return blocks[0], blocks[1], plots
 
 
+def comparisons(problem: GraspProblem, z_star: Any, z_hand: Any, plots_dir: Path | None = None) -> dict[str, Any]:
+    """Experiment 3's ``comparisons`` fields: on its own stitch, paced, and on the realistic scenarios."""
+    own = comparison_block(problem, z_star, z_hand=z_hand, plots_dir=plots_dir, prefix="exp3_cmp")
+    paced = comparison_block(
+        with_duration(problem, PACED_DURATION_S), z_star, z_hand=z_hand, plots_dir=plots_dir, prefix="exp3_cmp_2s"
+    )
+    realistic = {}
+    for name in REALISTIC_COMPARISONS:
+        other = GraspProblem.from_name(name)
+        best = global_optimise(other.cost).best
+        if best is None:
+            raise NeedleGuideError(f"no feasible grasp on scenario '{name}'")
+        realistic[name] = comparison_block(other, best.z, plots_dir=plots_dir, prefix=f"cmp_{name}")
+    return {
+        "comparisons": own["comparisons"],
+        "comparisons_worst": own["worst"],
+        "comparisons_summary": own["summary"],
+        "comparisons_paced": paced,
+        "comparisons_realistic": realistic,
+        "comparison_plots": own["plots"] + paced["plots"] + [p for b in realistic.values() for p in b["plots"]],
+    }
+
+
 def run_experiment(number: int, plots_dir: Path | None = None) -> dict[str, Any]:
     """Run experiment 1, 2 or 3; returns the JSON contract of ``needleguide experiment``."""
     if number not in EXPERIMENTS:
@@ -153,6 +187,9 @@ def run_experiment(number: int, plots_dir: Path | None = None) -> dict[str, Any]
         plots += _plots(optimal, problem, plots_dir, "exp3_optimal", f"{spec.title} (z*)")
     guided, unguided, episode_plots = guidance_episodes(problem, res.z, np.array(EXP3_INTENDED_GRASP), plots_dir)
     plots += episode_plots
+    z_hand = unguided.get("z_taken") or list(EXP3_INTENDED_GRASP)
+    compared = comparisons(problem, res.z, problem.manifold.clip(np.array(z_hand, dtype=float)), plots_dir)
+    plots += compared.pop("comparison_plots")
     return {
         "experiment": 3,
         "scenario": spec.scenario,
@@ -163,5 +200,6 @@ def run_experiment(number: int, plots_dir: Path | None = None) -> dict[str, Any]
         "optimal": optimal.summary(),
         "guidance": guided,
         "no_guidance": unguided,
+        **compared,
         "plots": plots,
     }

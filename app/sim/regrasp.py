@@ -26,7 +26,7 @@ from app.kinematics.se3 import Array
 from app.sim.clik import ClikOptions
 from app.sim.stitch_execution import DVRK_PSM_MAX_JOINT_SPEED, GraspExecution, execute_grasp
 
-__all__ = ["MAX_PATH_DEVIATION_M", "RegraspVerdict", "judge_execution", "regrasp_needed"]
+__all__ = ["MAX_PATH_DEVIATION_M", "RegraspVerdict", "execute_and_judge", "judge_execution", "regrasp_needed"]
 
 MAX_PATH_DEVIATION_M = 0.001  # [m] needle (grasp point) tracking error beyond which the stitch has left its path
 
@@ -98,6 +98,27 @@ def judge_execution(
     )
 
 
+def execute_and_judge(
+    problem: GraspProblem,
+    z: ArrayLike,
+    *,
+    branch: Branch | None = None,
+    options: ClikOptions | None = None,
+    max_deviation_m: float = MAX_PATH_DEVIATION_M,
+) -> tuple[RegraspVerdict, GraspExecution | None]:
+    """:func:`regrasp_needed` with the executed stitch (None when it could not start)."""
+    z_arr = np.asarray(z, dtype=float)
+    plan = problem.cost.trajectory(z_arr, branch)
+    if not np.all(np.isfinite(plan.q[0])):
+        why = (f"infeasible: {plan.reason}",)
+        return RegraspVerdict(z_arr.copy(), False, plan.reason, None, None, None, None, True, why), None
+    execution = execute_grasp(problem, z_arr, branch=plan.branch, options=options)
+    verdict = judge_execution(
+        execution, grasp_distance_m=problem.manifold.grasp_distance_m, max_deviation_m=max_deviation_m
+    )
+    return verdict, execution
+
+
 def regrasp_needed(
     problem: GraspProblem,
     z: ArrayLike,
@@ -106,16 +127,10 @@ def regrasp_needed(
     options: ClikOptions | None = None,
     max_deviation_m: float = MAX_PATH_DEVIATION_M,
 ) -> RegraspVerdict:
-    """Execute the stitch from grasp z (on ``branch``, default the one the robot would follow) and judge it.
+    """Execute the stitch from grasp z (on ``branch``, default the one the robot would follow) and judge it:
+    ``.needed`` says whether a re-grasp is needed, ``.why`` which rules it broke.
 
-    A grasp whose stitch cannot even start (no IK solution at s = 0) needs a re-grasp without execution."""
-    z_arr = np.asarray(z, dtype=float)
-    plan = problem.cost.trajectory(z_arr, branch)
-    if not np.all(np.isfinite(plan.q[0])):
-        return RegraspVerdict(
-            z_arr.copy(), False, plan.reason, None, None, None, None, True, (f"infeasible: {plan.reason}",)
-        )
-    execution = execute_grasp(problem, z_arr, branch=plan.branch, options=options)
-    return judge_execution(
-        execution, grasp_distance_m=problem.manifold.grasp_distance_m, max_deviation_m=max_deviation_m
-    )
+    A grasp whose stitch cannot even start (no IK solution at s = 0) needs a re-grasp without execution.
+    z must lie in the problem's box of eq. (12) (:class:`app.errors.InvalidGraspError` otherwise)."""
+    verdict, _ = execute_and_judge(problem, z, branch=branch, options=options, max_deviation_m=max_deviation_m)
+    return verdict

@@ -24,6 +24,8 @@ def test_experiment_3_reports_guidance_and_no_guidance(tmp_path: Path) -> None:
         assert np.allclose(np.diff(block["t_s"]), 0.01)  # downsampled to 100 Hz
         if block["stitch"] is not None:
             assert set(block["stitch"]) >= {"joint_limit_hit", "max_joint_speed"}
+    for name in ("exp3_cmp_2s_worst_joints.png", "exp3_cmp_2s_optimum_joints.png", "cmp_sh26-port_optimum_path.png"):
+        assert (tmp_path / name).stat().st_size > 0  # Fig. 8-like figures of the comparison
     if "error" not in out["guidance"]:
         assert (tmp_path / "exp3_guidance_force.png").stat().st_size > 0
         assert max(out["guidance"]["force_N"]) > 0.0 and not any(out["no_guidance"]["force_N"])

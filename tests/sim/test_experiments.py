@@ -79,3 +79,45 @@ def test_exp2_grasp_is_feasible_but_passes_near_a_singularity(exp2_result: dict)
 def test_exp3_peak_joint_speed_is_ten_times_below_exp2(exp2_result: dict, exp3_result: dict) -> None:
     ratio = exp2_result["peak_joint_speed_rad_s"] / exp3_result["optimal"]["peak_joint_speed_rad_s"]
     assert ratio >= 10.0, ratio
+
+
+FIELDS = {"name", "z", "feasible", "reason", "joint_limit_hit", "peak_joint_speed_rad_s", "max_tracking_error_m"}
+
+
+def _rows(rows: list[dict]) -> dict[str, dict]:
+    for row in rows:
+        assert FIELDS | {"regrasp_needed"} <= set(row), sorted(row)
+    return {row["name"]: row for row in rows}
+
+
+def test_exp3_comparison_at_the_papers_pace_every_grasp_outruns_the_dvrk(exp3_result: dict) -> None:
+    rows = _rows(exp3_result["comparisons"])
+    assert list(rows) == ["paper_z0", "surgeon_rule", "mid_needle", "unguided_hand", "optimum"]
+    assert rows["optimum"]["z"] == exp3_result["z_opt"] and rows["surgeon_rule"]["z"] == pytest.approx([1 / 3, 0.0])
+    # The paper's 11 cm needle turned through 180 deg in 1 s: the outer yaw passes 180 deg/s for every grasp.
+    for row in rows.values():
+        assert row["regrasp_needed"] and any("joint 1 at" in why for why in row["regrasp_why"])
+    assert "No grasp compared here has a re-grasp that z* avoids" in exp3_result["comparisons_summary"]
+    mid = rows["mid_needle"]
+    assert not mid["feasible"] and mid["joint_limit_hit"] and mid["max_tracking_error_m"] > 1e-2
+    assert not rows["optimum"]["joint_limit_hit"] and rows["optimum"]["max_tracking_error_m"] < 1e-4
+
+
+def test_exp3_comparison_at_2s_mid_needle_needs_a_regrasp_z_star_does_not(exp3_result: dict) -> None:
+    paced = exp3_result["comparisons_paced"]
+    rows = _rows(paced["comparisons"])
+    assert paced["duration_s"] == 2.0 and not rows["optimum"]["regrasp_needed"]
+    assert rows["mid_needle"]["regrasp_needed"] and paced["worst"] == "mid_needle"
+    assert "joint 3 (outer_insertion)" in rows["mid_needle"]["reason"]
+    assert "z* needs no re-grasp, but mid_needle" in paced["summary"]
+    assert rows["optimum"]["speed_limit_exceeded_joint"] is None  # at half the paper's pace, within the dVRK maxima
+
+
+@pytest.mark.parametrize("scenario", ["sh26-port", "ps2-port"])
+def test_exp3_comparison_on_the_realistic_scenarios(exp3_result: dict, scenario: str) -> None:
+    block = exp3_result["comparisons_realistic"][scenario]
+    rows = _rows(block["comparisons"])
+    problem = GraspProblem.from_name(scenario)
+    assert problem.manifold.n_min <= rows["optimum"]["z"][0] <= problem.manifold.n_max
+    assert rows["paper_z0"]["regrasp_needed"] and "outside the usable grasp range" in rows["paper_z0"]["reason"]
+    assert not rows["optimum"]["regrasp_needed"] and block["summary"].startswith(f"{scenario}, stitch over 2 s")
