@@ -284,7 +284,8 @@ class GraspReferee:
         z_star = self.z_star()
         distance = 0.0
         if z_star is not None:
-            T_a, T_b = self.problem.manifold.T_needle_tip(z), self.problem.manifold.T_needle_tip(z_star)
+            # Between the points the jaws hold (the grasp distance along the jaws from the tool tip).
+            T_a, T_b = self.problem.manifold.T_needle_held(z), self.problem.manifold.T_needle_held(z_star)
             distance = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
         # The branch the PSM is on when it executes, else the cheapest one, else the jaw orientation alone.
         on = branch if branch is not None else batch.branch(0)
@@ -298,7 +299,7 @@ class GraspReferee:
                 stamp=time.time(),
                 z=(float(z[0]), float(z[1])),
                 branch=taken_branch,
-                H=float(batch.H[0]) if batch.feasible[0] else None,
+                H=float(batch.H[0]) if batch.feasible[0] and acc.range_reason is None else None,
                 distance_m=distance,
                 accepted=acc.accepted,
                 position_residual_mm=acc.position_residual_mm,
