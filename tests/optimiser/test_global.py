@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from app.grasp import GraspProblem
 from app.grasp.stitch import axis_angle_matrix
 from app.kinematics.se3 import make_transform
+from app.models.registry import list_scenarios
 from app.optimiser import WarmOptimiser, compute_cost_map, global_optimise, projected_gradient_descent
 
 
@@ -70,3 +72,13 @@ def test_warm_restart_follows_a_small_needle_move(port) -> None:
     fresh = projected_gradient_descent(port.cost.with_stitch(port.stitch.moved(T_delta)), cold.z)
     np.testing.assert_allclose(update.result.z, fresh.z, atol=1e-6)
     assert np.linalg.norm(update.result.z - cold.z) > 1e-4  # the optimum did move
+
+
+@pytest.mark.parametrize("scenario", [s.name for s in list_scenarios() if not s.name.startswith("paper-")])
+def test_on_every_realistic_scenario_the_optimum_lies_in_the_usable_range(scenario: str) -> None:
+    problem = GraspProblem.from_name(scenario)
+    assert problem.manifold.n_min > 0.0 and problem.manifold.n_max < 1.0  # a real needle's range
+    result = global_optimise(problem.cost, grid=16)
+    assert result.minima
+    for minimum in result.minima:
+        assert problem.manifold.n_min <= minimum.z[0] <= problem.manifold.n_max

@@ -20,7 +20,7 @@ from app.services.runtime import ServiceContext
 from app.services.settings import Settings
 
 SCENARIO = "sh26-port"  # z* of this scenario stitches without limit contact or near-singular speed
-Z_START = (0.1, -0.44)
+Z_START = (0.2, -0.4)  # near z* = [0.15, -0.366] inside the 26 mm needle's usable range
 
 
 @contextmanager
