@@ -92,8 +92,9 @@ def test_run_stitch_answers_with_the_preview_of_z_star(
 
 
 def test_a_given_z_at_the_edge_of_the_box_flags_limit_contact(referee: GraspReferee, answers: Answers) -> None:
-    """z = [0, alpha_min] starts with the wrist yaw beyond its limit (measured: joint 6 at 95.9 deg > 80)."""
-    z = (0.0, float(referee.problem.manifold.alpha_min))
+    """z = [n-, alpha_min], the swage end of the usable range: the wrist yaw passes its limit (measured: joint 6
+    at 83.9 deg > 80 at s = 0.78)."""
+    z = (float(referee.problem.manifold.n_min), float(referee.problem.manifold.alpha_min))
     answers.send("edge", z)
     outcome = answers.outcome("edge")
     assert outcome.z == z and outcome.joint_limit_hit and not outcome.success
@@ -107,9 +108,9 @@ def test_bad_z_is_refused_counted_and_the_next_request_is_answered(referee: Gras
     # NaN cannot be built into a RunStitch; a raw sender can still put it on the wire (as JSON's NaN literal).
     # Through the same publisher as the next request, so the service hears them in this order.
     answers.command.put_bytes(encode(RunStitch(stamp=1.0, request_id="nan", z=(0.5, 0.0))).replace(b"0.5", b"NaN"))
-    answers.send("out-of-range", (1.5, 0.0))  # n beyond n_max = 1
+    answers.send("out-of-range", (0.9, 0.0))  # on the needle, but beyond the usable range's n+ = 0.7
     refusal = answers.refusal("out-of-range")
-    assert refusal.code == "invalid_z" and "grasp box" in refusal.reason
+    assert refusal.code == "invalid_z" and "grasp box: n in [0.15, 0.7]" in refusal.reason
     # Both counted on the command's key (the NaN by the decoder, in order before the second request).
     counts = referee.ctx.counters.get(key)
     assert counts.rejected == before + 2
