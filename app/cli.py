@@ -205,7 +205,8 @@ def _cmd_costmap(args: argparse.Namespace) -> None:
         "n": cmap.n,
         "alpha": cmap.alpha,
         "H": cmap.H,
-        "layout": "H[i][j] is the cost at n[i], alpha[j]; null where infeasible",
+        "layout": "H[i][j] is the cost at n[i], alpha[j]; null where infeasible or n[i] is outside usable_n",
+        "usable_n": [problem.manifold.n_min, problem.manifold.n_max],
         "feasible_fraction": float(np.mean(cmap.feasible)),
         "wall_time_s": cmap.wall_time_s,
     }

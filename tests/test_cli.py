@@ -90,6 +90,8 @@ def test_costmap_json_and_png(tmp_path: Path) -> None:
     png = tmp_path / "map.png"
     out = run_cli("costmap", "--scenario", "sh26-port", "--grid", "8", "--png", str(png), "--json")
     assert len(out["n"]) == 8 and len(out["alpha"]) == 8
+    assert out["n"][0] == 0.0 and out["n"][-1] == 1.0 and out["usable_n"] == [0.15, 0.7]  # the whole needle
+    assert all(v is None for i, row in enumerate(out["H"]) if not 0.15 <= out["n"][i] <= 0.7 for v in row)
     assert len(out["H"]) == 8 and all(len(row) == 8 for row in out["H"])
     assert any(v is None for row in out["H"] for v in row) and any(v is not None for row in out["H"] for v in row)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

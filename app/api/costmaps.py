@@ -55,6 +55,7 @@ class CostmapCache:
     def json(self, scenario: str, grid: int) -> dict[str, Any]:
         with self._lock:
             cmap = self._map(scenario, grid)
+            manifold = self._problems[scenario].manifold
         H = [[float(h) if np.isfinite(h) else None for h in row] for row in cmap.H]
         best = self._best(cmap)
         return {
@@ -62,7 +63,10 @@ class CostmapCache:
             "n": [float(v) for v in cmap.n],
             "alpha_rad": [float(v) for v in cmap.alpha],
             "H": H,
-            "layout": "H[i][j] is the cost (eq. 8) at n[i], alpha_rad[j]; null where infeasible",
+            "layout": (
+                "H[i][j] is the cost (eq. 8) at n[i], alpha_rad[j]; null where infeasible or n[i] is outside usable_n"
+            ),
+            "usable_n": [float(manifold.n_min), float(manifold.n_max)],
             "feasible_fraction": float(np.mean(cmap.feasible)),
             "best_cell": None if best is None else {"n": best[0], "alpha_rad": best[1]},
             "compute_time_s": cmap.wall_time_s,

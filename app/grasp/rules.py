@@ -1,10 +1,9 @@
 """The surgeon's rule of thumb for where to hold a curved needle, as a grasp z = [n, alpha].
 
-Surgical teaching (the Ethicon Wound Closure Manual; the same rule is taught in basic surgical skills
-courses) is to hold a curved needle about one third of the way from the swage to the point (the manual
-says one quarter to one half), never at the swage, which is the weakest part and holds the suture, and
-never near the point, which must stay free and sharp; and to hold it at right angles to the jaws, the
-needle's plane across the instrument. In the manifold of eq. (5) that is n = 1/3 and alpha = 0: the
+Surgical teaching is to grasp a curved needle at a right angle, at the junction of its proximal and middle
+thirds (MSD Manual, Professional Edition, "How To Repair a Laceration With Simple Interrupted Sutures"):
+on its body, a third of the way from the swage, never on the point, which must stay free and sharp, nor
+on the swage, which holds the suture. In the manifold of eq. (5) that is n = 1/3 and alpha = 0: the
 tangent along the jaw hinge and the approach axis z_tip along the normal of the needle's plane.
 """
 

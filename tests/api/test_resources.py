@@ -22,6 +22,7 @@ def test_costmap_json_is_the_optimisers_map(door: FrontDoor) -> None:
     np.testing.assert_allclose(H, expected.H, rtol=1e-9)
     np.testing.assert_allclose(body["n"], expected.n)
     assert 0.0 < body["feasible_fraction"] <= 1.0
+    assert body["usable_n"] == [0.0, 1.0]  # the paper's needle: the whole of it
 
 
 def test_costmap_png_is_a_png_and_is_cached(door: FrontDoor) -> None:

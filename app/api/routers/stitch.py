@@ -50,7 +50,7 @@ class RunStitchResult(BaseModel):
 _ERRORS: dict[int | str, dict[str, Any]] = {
     403: {"description": "an observer's token, or a page of another origin"},
     409: {"description": "no z given and the optimiser has no feasible z* yet"},
-    422: {"description": "z is not two finite numbers, or lies outside the grasp box (n in [0, n_max], alpha)"},
+    422: {"description": "z is not two finite numbers, or lies outside the grasp box (n in the usable range, alpha)"},
     429: {"description": "this token's command rate is exceeded"},
     503: {"description": "the grasp service is not on the bus, is busy with other previews, or failed"},
     504: {"description": "the grasp service did not answer in time"},
