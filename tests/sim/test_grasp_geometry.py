@@ -14,6 +14,7 @@ from app.control.grasp_acceptance import RefusalReason, accept_grasp
 from app.grasp import GraspProblem
 from app.models import registry
 from app.models.registry import list_scenarios
+from app.optimiser import projected_gradient_descent
 from app.sim.episode import psm_grasp_pose
 from app.sim.psm_sim import NEEDLE_WIRE_DIAMETER_M, NeedleInReach, PsmSim, jaw_contact_angle
 
@@ -52,6 +53,9 @@ def test_the_one_grasp_constant_moves_the_optimiser_the_simulator_and_acceptance
     q_5mm, q_8mm = port.cost.trajectory(Z).q, moved_grasp.cost.trajectory(Z).q
     assert np.max(np.abs(q_8mm - q_5mm)[:, [0, 1, 3, 4]]) > np.radians(0.3)
     assert abs(moved_grasp.cost.value(Z) - port.cost.value(Z)) > 1e-3
+    z_5mm = projected_gradient_descent(port.cost, [0.3, -0.2]).z
+    z_8mm = projected_gradient_descent(moved_grasp.cost, [0.3, -0.2]).z
+    assert abs(z_8mm[1] - z_5mm[1]) > 1e-3  # the optimum's alpha moves with the grasp distance
     # Simulator: the jaws stop on the wire at another angle.
     T_bn = port.stitch.T_base_needle_at(0.0)
     contact_5mm = NeedleInReach(port.manifold, T_bn).contact_angle_rad
