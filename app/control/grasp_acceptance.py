@@ -9,7 +9,9 @@ The pose is that of the tool tip (the jaw hinge); the point held is the grasp po
 grasp distance further along the jaws (:attr:`GraspManifold.T_tip_grasp`). The grasp is accepted only
 within a capture tolerance (default 2 mm and 10 degrees, and the nearest arc point must lie on the
 needle, not past an end) and inside the needle's usable range (the box of eq. 12: not at the swage,
-not near the point); otherwise the result says how far off it is and which rule it broke. An
+not near the point; a grasp up to ``RANGE_EDGE_TOLERANCE_M`` along the arc past an end of the range
+counts as at that end, z taken clipped to it, as the jaws hold a needle a fraction of a millimetre
+off); otherwise the result says how far off it is and which rule it broke. An
 accepted grasp is then executed: the needle is taken to sit exactly at z (the residual is absorbed
 by the jaws), on the IK branch the PSM is on (jaw flipped or not, and the
 roll turn of its measured q4), and the stitch runs with CLIK and saturation
@@ -34,6 +36,7 @@ from app.sim.stitch_execution import GraspExecution, execute_grasp
 __all__ = [
     "DEFAULT_CAPTURE_ANGLE_RAD",
     "DEFAULT_CAPTURE_POSITION_M",
+    "RANGE_EDGE_TOLERANCE_M",
     "CaptureTolerance",
     "GraspAcceptance",
     "GraspAttempt",
@@ -46,6 +49,9 @@ __all__ = [
 
 DEFAULT_CAPTURE_POSITION_M = 0.002  # the 2 mm
 DEFAULT_CAPTURE_ANGLE_RAD = math.radians(10.0)  # and 10 degrees
+# [m] along the arc: a grasp this close past an end of the usable range is taken at that end (a guided
+# grasp at an optimum on the range's edge lands on either side of it by far less).
+RANGE_EDGE_TOLERANCE_M = 0.0005
 
 
 @dataclass(frozen=True)
@@ -162,11 +168,14 @@ def accept_grasp(
         refusals.append(RefusalReason.ANGLE)
     if not projection.on_arc:
         refusals.append(RefusalReason.OFF_NEEDLE)
-    range_reason = manifold.range_reason(float(projection.z[0]))
+    z_taken = projection.z.copy()
+    range_reason = manifold.range_reason(float(z_taken[0]), RANGE_EDGE_TOLERANCE_M / manifold.arc_length_m)
     if range_reason is not None:
         refusals.append(RefusalReason.OUT_OF_RANGE)
+    elif projection.on_arc:
+        z_taken = manifold.clip(z_taken)  # at most RANGE_EDGE_TOLERANCE_M past the range: at its end
     return GraspAcceptance(
-        z_taken=projection.z.copy(),
+        z_taken=z_taken,
         position_residual_m=projection.position_residual_m,
         angle_residual_rad=projection.angle_residual_rad,
         jaw_flipped=projection.jaw_flipped,

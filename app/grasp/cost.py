@@ -239,9 +239,7 @@ class GraspCost:
 
     # -------------------------------------------------------------- internals
     def _check_whole_needle(self, z: Array) -> Array:
-        m = self.manifold
-        whole = GraspManifold(m.radius_m, m.arc_rad, 1.0, m.alpha_min, m.alpha_max, 0.0, m.grasp_distance_m)
-        return whole.check(z)
+        return self.manifold.whole_needle().check(z)
 
     def _stitch_args(self) -> tuple[object, ...]:
         st, m = self.stitch, self.manifold

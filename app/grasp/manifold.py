@@ -36,6 +36,7 @@ whole needle, and says whether it lies in that range.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,15 +97,23 @@ class GraspManifold:
         )
 
     @property
+    def arc_length_m(self) -> float:
+        return self.radius_m * self.arc_rad
+
+    def whole_needle(self) -> GraspManifold:
+        """The same needle and grasp distance with the box over the whole needle, n in [0, 1]."""
+        return dataclasses.replace(self, n_min=0.0, n_max=1.0)
+
+    @property
     def T_tip_grasp(self) -> Array:
         """The grasp point in the tool-tip frame: Trans(0, 0, d), along the jaws (4x4)."""
         T = np.eye(4)
         T[2, 3] = self.grasp_distance_m
         return T
 
-    def range_reason(self, n: float) -> str | None:
-        """Why a grasp at n is out of the usable range, or None when it is inside."""
-        tol = 1e-12
+    def range_reason(self, n: float, tolerance: float = 1e-12) -> str | None:
+        """Why a grasp at n is out of the usable range (by more than ``tolerance`` in n), or None when inside."""
+        tol = tolerance
         if self.n_min - tol <= n <= self.n_max + tol:
             return None
         side = "the swage" if n < self.n_min else "the point"

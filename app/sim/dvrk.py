@@ -275,7 +275,7 @@ class SimulatedDvrk:
         if mapping is None or self.teleop is None or self.teleop.state is not TeleoperationState.FOLLOWING:
             raise InvalidSimCommand("a grasp target needs teleoperation following (it maps the grasp to the MTM)")
         try:
-            T_psm, _ = psm_grasp_pose(self.problem, self.problem.manifold.check(z), self.T_base_needle)
+            T_psm, _ = psm_grasp_pose(self.problem, self.problem.manifold.whole_needle().check(z), self.T_base_needle)
         except NeedleGuideError as exc:
             raise InvalidSimCommand(f"grasp {np.round(np.asarray(z), 4).tolist()}: {exc}") from exc
         self.hand_to_pose(mapping.mtm_from_psm(T_psm), reach_duration_s=reach_duration_s, gripper_rad=gripper_rad)

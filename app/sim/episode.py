@@ -136,8 +136,10 @@ class EpisodeResult:
 
 
 def psm_grasp_pose(problem: GraspProblem, z: Array, T_base_needle: Array) -> tuple[Array, Array]:
-    """(T_base_tip, q_psm) of grasp z on the branch the stitch would follow, needle at T_base_needle."""
-    plan = problem.cost.trajectory(z)
+    """(T_base_tip, q_psm) of grasp z on the branch the stitch would follow, needle at T_base_needle. z may lie
+    anywhere on the needle (a hand may reach outside the usable range): the branch is then the nearest
+    grasp's in the box of eq. (12)."""
+    plan = problem.cost.trajectory(problem.manifold.clip(z))
     T_needle_tip = problem.manifold.T_needle_tip(z)
     if plan.branch.jaw_flipped:
         T_needle_tip[:3, :3] = T_needle_tip[:3, :3] @ R_JAW_FLIP

@@ -51,6 +51,11 @@ def test_a_grasp_on_the_needle_outside_its_usable_range_is_refused_with_that_rea
             result.raise_if_refused()
     refused = attempt_grasp(port, T_bn, _tool_pose(port, np.array([0.9, 0.0])), np.zeros(6))
     assert not refused.acceptance.accepted and refused.execution is None
+    # A fraction of a millimetre past the range's end counts as at the end (0.26 mm along the 26 mm arc).
+    edge = accept_grasp(port.manifold, T_bn, _tool_pose(port, np.array([0.14, 0.2])))
+    assert edge.accepted and edge.z_taken[0] == pytest.approx(0.15) and edge.position_residual_mm < 1e-9
+    beyond = accept_grasp(port.manifold, T_bn, _tool_pose(port, np.array([0.12, 0.2])))  # 0.78 mm past it
+    assert beyond.refusals == (RefusalReason.OUT_OF_RANGE,)
 
 
 def test_within_tolerance_accepted_beyond_refused_with_distances(port: GraspProblem, rng: np.random.Generator) -> None:
