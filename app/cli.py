@@ -410,13 +410,8 @@ def build_parser() -> argparse.ArgumentParser:
     def scenario_args(p: argparse.ArgumentParser) -> None:
         p.add_argument("--scenario", required=True)
         p.add_argument("--samples", type=_positive_int, default=None, help="stitch samples N (default: the scenario's)")
-        p.add_argument(
-            "--task-length",
-            type=_task_length,
-            default=None,
-            metavar="L",
-            help="x_hat's characteristic length: paper (the plain vector), needle_radius, or metres",
-        )
+        length_help = "x_hat's characteristic length: paper (the plain vector), needle_radius, or metres"
+        p.add_argument("--task-length", type=_task_length, default=None, metavar="L", help=length_help)
 
     p = add("cost", _cmd_cost, "cost H(z) (and gradient) of grasps")
     scenario_args(p)
