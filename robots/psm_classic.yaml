@@ -20,10 +20,10 @@ tool_tip:
   translation_m: [0.0, 0.0, 0.0]
 # Where the jaws hold a needle, along z_tip from the hinge (the tool tip above). The dVRK's
 # share/tool/LARGE_NEEDLE_DRIVER_400006.json puts the tool tip on the wrist-yaw axis (its
-# "tooltip-offset" is a pure rotation) and gives no jaw length; Intuitive publishes no dimensioned
-# drawing of the 8 mm Large Needle Driver (400006) jaws. 10 mm is an estimate of the jaws of that
-# 8 mm instrument (about 1.2 shaft diameters long in its product photographs), to be replaced by a
-# measurement of a real instrument; the needle is held mid-jaw. This one value places the needle
+# "tooltip-offset" is a pure rotation) and gives no jaw length, and we found no published jaw
+# dimension of Intuitive's 8 mm Large Needle Driver (400006). 10 mm is an estimate, of the order of
+# the 8 mm shaft's diameter, to be replaced by a measurement of a real instrument; the needle is
+# held mid-jaw. This one value places the needle
 # for the optimiser's kernel, the simulator's jaw contact, grasp acceptance, the dashboard's ghost
 # and the published grasp; a scenario may override the distance (grasp_distance_m).
 grasp:
