@@ -116,6 +116,21 @@ def summary_text(scenario: str, duration_s: float, comparisons: Sequence[Compari
     )
 
 
+def _verdict_words(comp: Comparison) -> str:
+    """The verdict in a few words, for a figure's title."""
+    v = comp.verdict
+    if v is None or not v.needed:
+        return "no re-grasp needed" if v is not None else "outside the usable range"
+    words = [] if v.feasible else ["infeasible"]
+    if v.joint_limit_hit:
+        words.append("joint clipped")
+    if v.speed_limit_exceeded_joint is not None:
+        words.append(f"joint {v.speed_limit_exceeded_joint} too fast")
+    if v.max_tracking_error_m is not None and any(w.startswith("the needle leaves") for w in v.why):
+        words.append(f"{v.max_tracking_error_m * 1e3:.1f} mm off the path")
+    return "re-grasp needed: " + ", ".join(words)  # the rules: app.sim.regrasp
+
+
 def _plots(problem: GraspProblem, comparisons: Sequence[Comparison], directory: Path, prefix: str) -> list[str]:
     from app.reports.plots import plot_execution, plot_paths  # matplotlib only when plotting
 
@@ -124,7 +139,10 @@ def _plots(problem: GraspProblem, comparisons: Sequence[Comparison], directory: 
     for label, comp in (("worst", worst), ("optimum", comparisons[-1])):
         if comp is None or comp.execution is None:
             continue
-        title = f"{problem.scenario.name}: {comp.name} z = {np.round(comp.z, 3).tolist()}"
+        title = (
+            f"{_verdict_words(comp)}\n{problem.scenario.name}, {problem.stitch.duration_s:g} s, {comp.name} "
+            f"{np.round(comp.z, 3).tolist()}"
+        )
         run = comp.execution.run
         paths += [str(p) for p in plot_execution(run, directory, f"{prefix}_{label}", title)]
         path_png = directory / f"{prefix}_{label}_path.png"
