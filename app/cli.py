@@ -251,11 +251,23 @@ def _settings(args: argparse.Namespace) -> Any:
         raise NeedleGuideError(f"setting {'.'.join(map(str, err['loc']))}: {err['msg']}") from exc
 
 
+INSECURE_DEV_WARNING = (
+    "WARNING: --insecure-dev: the dashboard on 127.0.0.1 admits any local web page or process without the front "
+    "door's secret, and ?role=supervisor makes it a supervisor (gains, force cap, scenario). For development "
+    "without the front door only; never with a real master. `needleguide up` never runs it this way."
+)
+
+
 def _cmd_service(args: argparse.Namespace) -> None:
     import importlib
 
     settings = _settings(args)
+    if args.insecure_dev and args.name != "dashboard":
+        raise NeedleGuideError("--insecure-dev applies to the dashboard only")
     module = importlib.import_module(f"app.services.{args.name}")
+    if args.insecure_dev:
+        print(f"[needleguide] {INSECURE_DEV_WARNING}", file=sys.stderr, flush=True)
+        raise SystemExit(module.main(settings, insecure_dev=True))
     raise SystemExit(module.main(settings))
 
 
@@ -416,6 +428,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", choices=SERVICE_MODULES)
     p.add_argument("--connect", default=None, metavar="ENDPOINT", help="zenoh router, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--scenario", default=None)
+    p.add_argument(
+        "--insecure-dev",
+        action="store_true",
+        help="dashboard only: run without the front door's secret (loopback, ?role= honoured); development only",
+    )
 
     p = add("up", _cmd_up, "run the whole system: router, simulated dVRK, optimiser, guidance, dashboard, front door")
     p.add_argument("--headless", action="store_true", help="no dashboard and no front door (the bus services only)")

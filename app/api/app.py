@@ -58,14 +58,16 @@ def _lifespan(settings: Settings, api: ApiSettings) -> Callable[[FastAPI], Abstr
             attempts=attempts,
             costmaps=CostmapCache(api.costmap_cache_size),
             scenario=settings.scenario,
-            gains_locked=api.gains_locked,
             interrupted_at_start=interrupted,
         )
 
         bus.on_taken.append(ctx.attempts.on_taken)
         bus.on_outcome.append(ctx.attempts.on_outcome)
         app.state.ctx = ctx
-        app.state.view_proxy = view_proxy = ViewProxy(port=settings.dashboard_port, timeout_s=api.dashboard_timeout_s)
+        secret = settings.dashboard_secret.get_secret_value() if settings.dashboard_secret is not None else None
+        app.state.view_proxy = view_proxy = ViewProxy(
+            port=settings.dashboard_port, timeout_s=api.dashboard_timeout_s, secret=secret
+        )
         try:
             yield
         finally:

@@ -1,9 +1,13 @@
-"""Bearer tokens to roles, the Origin check of state-changing requests, and the per-token command rate.
+"""Bearer tokens to roles, the permission and Origin checks of requests, and the per-token command rate.
 
-A token comes from ``Authorization: Bearer``, else the ``token`` query parameter, else the ``needleguide_token``
-cookie the landing page sets. A cookie is sent by the browser on its own, so a state-changing request
-authenticated by one must carry an allowed ``Origin`` (CSRF); a configured Origin is checked whatever the token
-came with. Every comparison of tokens runs in constant time.
+A token comes from ``Authorization: Bearer``, else the ``needleguide_token`` cookie that a sign-in link sets.
+A ``token`` query parameter is taken only where a sign-in link lands (``/?token=``, ``/view/?token=``, the
+pages: ``authenticate(..., query_allowed=True)``), which stores it in the cookie and redirects it out of the
+address bar; anywhere else (all of ``/api/v1``) a query token is refused with a 401 that says so, since a
+token in a URL ends up in logs, the history and Referer headers. A cookie is sent by the browser on its own,
+so a state-changing request authenticated by one must carry an allowed ``Origin`` (CSRF); a configured Origin
+is checked whatever the token came with. Every comparison of tokens runs in constant time. What a role may do
+is :mod:`app.permissions`, the table the 3D dashboard checks too.
 """
 
 from __future__ import annotations
@@ -20,9 +24,18 @@ from fastapi import Request
 from starlette.requests import HTTPConnection
 
 from app.api.errors import BadOrigin, Forbidden, TooManyRequests, Unauthorized
-from app.api.settings import ApiSettings, Role, TokenGrant
+from app.api.settings import ApiSettings, TokenGrant
+from app.permissions import Action, PermissionRefused, Role, check_permission
 
-__all__ = ["COOKIE_NAME", "CommandRateLimiter", "Principal", "TokenTable", "authenticate", "check_origin"]
+__all__ = [
+    "COOKIE_NAME",
+    "CommandRateLimiter",
+    "Principal",
+    "TokenTable",
+    "authenticate",
+    "check_origin",
+    "require_permission",
+]
 
 COOKIE_NAME = "needleguide_token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
@@ -54,7 +67,12 @@ class TokenTable:
         return found
 
 
-def _token_of(request: HTTPConnection) -> tuple[str, Source] | None:
+def _token_of(request: HTTPConnection, *, query_allowed: bool) -> tuple[str, Source] | None:
+    if "token" in request.query_params and not query_allowed:
+        raise Unauthorized(
+            "a token in the URL is accepted only by a sign-in link (/?token=...); "
+            "send it as Authorization: Bearer <token>, or sign in for the cookie"
+        )
     header = request.headers.get("authorization")
     if header is not None:
         scheme, _, value = header.partition(" ")
@@ -66,9 +84,10 @@ def _token_of(request: HTTPConnection) -> tuple[str, Source] | None:
     return None
 
 
-def authenticate(request: HTTPConnection, table: TokenTable) -> Principal:
-    """The principal of an HTTP request or websocket upgrade; :class:`Unauthorized` without a valid token."""
-    found = _token_of(request)
+def authenticate(request: HTTPConnection, table: TokenTable, *, query_allowed: bool = False) -> Principal:
+    """The principal of an HTTP request or websocket upgrade; :class:`Unauthorized` without a valid token, or
+    with a ``token`` query parameter unless ``query_allowed`` (where a sign-in link lands)."""
+    found = _token_of(request, query_allowed=query_allowed)
     if found is None:
         raise Unauthorized("a token is required: Authorization: Bearer <token> (or the sign-in link)")
     token, source = found
@@ -92,9 +111,12 @@ def check_origin(request: Request, principal: Principal, settings: ApiSettings) 
         raise BadOrigin(f"origin {origin[:100]!r} may not change state here")
 
 
-def require_role(principal: Principal, roles: tuple[Role, ...]) -> None:
-    if principal.role not in roles:
-        raise Forbidden(f"role {principal.role} may not do this; allowed: {', '.join(roles)}")
+def require_permission(principal: Principal, action: Action) -> None:
+    """:class:`Forbidden` unless the principal's role may do ``action`` (:mod:`app.permissions`)."""
+    try:
+        check_permission(principal.role, action)
+    except PermissionRefused as exc:
+        raise Forbidden(str(exc)) from None
 
 
 class CommandRateLimiter:

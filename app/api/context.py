@@ -26,5 +26,4 @@ class ApiContext:
     attempts: AttemptTracker
     costmaps: CostmapCache
     scenario: str
-    gains_locked: bool
     interrupted_at_start: int = 0  # unfinished attempts found (and marked interrupted) at start-up

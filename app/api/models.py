@@ -13,7 +13,6 @@ __all__ = [
     "AttemptEnd",
     "AttemptStart",
     "GainsIn",
-    "GainsLock",
     "GainsOut",
     "ScenarioChoice",
     "ScenarioSwitched",
@@ -49,15 +48,8 @@ class GainsOut(BaseModel):
     damping_ratio: list[float]
     force_cap_N: float | None
     torque_cap_Nm: float | None
-    locked: bool
     gains_refused: int | None
     confirmed: bool = True  # PUT: the guidance service reports these gains in force
-
-
-class GainsLock(BaseModel):
-    model_config = _STRICT
-
-    locked: bool
 
 
 class ScenarioChoice(BaseModel):

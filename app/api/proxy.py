@@ -1,7 +1,10 @@
 """The front door's reverse proxy to the 3D dashboard: viser's HTTP and websocket on 127.0.0.1, never the browser's.
 
-viser has no authentication and accepts a websocket from any page, so it binds to 127.0.0.1 and browsers reach it
-only through this proxy (routes in :mod:`app.api.routers.view`, under :data:`VIEW_PREFIX`). The contract:
+viser has no authentication and accepts a websocket from any page, so it binds to 127.0.0.1, its listener
+refuses (403, before the handshake) every request without the run's secret (:mod:`app.dashboard.gate`), and
+browsers reach it only through this proxy (routes in :mod:`app.api.routers.view`, under :data:`VIEW_PREFIX`),
+which presents the secret (``Settings.dashboard_secret``) as ``X-NeedleGuide-Dashboard-Secret`` on every
+request and upgrade it sends upstream. The contract:
 
 * **HTTP** ``GET /view/PATH`` goes to ``http://127.0.0.1:PORT/PATH`` with only ``Accept``, ``Accept-Encoding`` and
   ``Accept-Language`` of the browser's headers, and no query (viser's server reads none; its page reads the query
@@ -12,9 +15,10 @@ only through this proxy (routes in :mod:`app.api.routers.view`, under :data:`VIE
   offers the subprotocol ``viser-v<version>``; viser selects it and refuses any other version (close 1002). The
   proxy opens ``ws://127.0.0.1:PORT/PATH`` offering the browser's subprotocols, accepts the browser with the one
   viser selected, and sets ``X-NeedleGuide-Role: <role of the token>`` and ``X-NeedleGuide-User: <its user>`` on
-  that upstream upgrade request (the user names the training records' trainee of an accept sent from the page). Nothing
-  else of the browser's request goes upstream (no cookie, no token, no query), so neither a forged role header
-  nor a ``role`` query parameter reaches :func:`app.dashboard.roles.role_of`.
+  that upstream upgrade request (the user names the training records' trainee of an accept sent from the page),
+  beside the secret. Nothing else of the browser's request goes upstream (no cookie, no token, no query), so
+  neither a forged role header nor a ``role`` query parameter reaches :func:`app.dashboard.roles.role_of`, and
+  nothing the dashboard answers carries the secret back (only the headers listed below return).
 * Frames, binary and text, are relayed unchanged both ways; when either side closes, the other is closed with
   the same code (codes that may not be sent on the wire become 1000, or 1001 / 1014 for a connection lost).
 
@@ -42,7 +46,7 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidSta
 from websockets.typing import Subprotocol
 
 from app.api.errors import BadGateway, NotFound, UpstreamTimeout
-from app.dashboard.roles import ROLE_HEADER, USER_HEADER
+from app.dashboard.roles import ROLE_HEADER, SECRET_HEADER, USER_HEADER
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
@@ -109,11 +113,15 @@ class ProxyStats:
 class ViewProxy:
     """The proxy of one front door to the dashboard on ``127.0.0.1:port``; opened and closed in the app's lifespan."""
 
-    def __init__(self, *, port: int, timeout_s: float, host: str = DASHBOARD_HOST) -> None:
+    def __init__(self, *, port: int, timeout_s: float, secret: str | None, host: str = DASHBOARD_HOST) -> None:
+        """``secret``: the run's dashboard secret (None only for a dashboard run with --insecure-dev)."""
         self.host = host
         self.port = port
         self.timeout_s = timeout_s  # for an answer, or a websocket handshake, of the dashboard [s]
         self.stats = ProxyStats()
+        self._secret = {SECRET_HEADER: secret} if secret is not None else {}
+        if secret is None:
+            _log.warning("no dashboard secret (NEEDLEGUIDE_DASHBOARD_SECRET): only an --insecure-dev dashboard answers")
         self._http = httpx.AsyncClient(
             base_url=f"http://{host}:{port}",
             timeout=httpx.Timeout(timeout_s, connect=min(CONNECT_TIMEOUT_S, timeout_s)),
@@ -145,6 +153,7 @@ class ViewProxy:
         self.stats.http_requests += 1
         forwarded = {name: value for name in FORWARDED_REQUEST_HEADERS if (value := headers.get(name)) is not None}
         forwarded.setdefault("accept-encoding", "identity")  # else httpx asks for gzip the browser may not take
+        forwarded.update(self._secret)
         request = self._http.build_request("GET", _upstream_path(path), headers=forwarded)
         try:
             upstream = await self._http.send(request, stream=True)
@@ -173,7 +182,7 @@ class ViewProxy:
             return await connect(
                 url,
                 subprotocols=[Subprotocol(p) for p in subprotocols] or None,  # [] would send an empty header
-                additional_headers={ROLE_HEADER: role, **({USER_HEADER: user} if user else {})},
+                additional_headers={ROLE_HEADER: role, **({USER_HEADER: user} if user else {}), **self._secret},
                 compression=None,  # as viser's own server: deflating every scene update costs more than it saves
                 max_size=None,  # viser's messages reach 50 MB (its own limit); the dashboard is trusted
                 open_timeout=self.timeout_s,

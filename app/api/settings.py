@@ -9,15 +9,16 @@ from __future__ import annotations
 
 import secrets
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.permissions import Role
+
 __all__ = ["DEFAULT_PORT", "ROLES", "ApiSettings", "Role", "TokenGrant", "generate_tokens", "sign_in_links"]
 
-Role = Literal["trainee", "supervisor", "observer"]
-ROLES: tuple[Role, ...] = ("trainee", "supervisor", "observer")
+ROLES: tuple[Role, ...] = tuple(Role)  # what each may do: app.permissions
 DEFAULT_PORT = 8470
 MIN_TOKEN_CHARS = 16  # a guessable token is no token; generated ones have 43 (32 random bytes)
 WEB_DIR = Path(__file__).resolve().parents[2] / "web"
@@ -54,7 +55,6 @@ class ApiSettings(BaseSettings):
     command_burst: int = Field(default=20, ge=1, le=1000)
     recordings_dir: Path = Path("recordings")
     web_dir: Path = WEB_DIR
-    gains_locked: bool = Field(default=True, description="at start, only a supervisor may change gains")
     accept_timeout_s: float = Field(default=5.0, gt=0.0, le=60.0, description="wait for grasp/taken")
     stitch_timeout_s: float = Field(default=30.0, gt=0.0, le=300.0, description="wait for stitch/outcome")
     confirm_timeout_s: float = Field(default=3.0, gt=0.0, le=30.0, description="wait for a service to confirm")

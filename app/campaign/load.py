@@ -99,7 +99,7 @@ def viewers_load(
         rounds = []
         for n in counts:
             index = len(rig.guidance_states())
-            viewers = [Viewer(port) for _ in range(n)]
+            viewers = [Viewer(port, secret=rig.dashboard_secret) for _ in range(n)]
             connected = _wait_peers(pid, port, baseline_peers + n, 30.0)
             time.sleep(hold_s)
             peak = sample(pid)
@@ -242,7 +242,7 @@ def soak(
         assert rig.dashboard_port is not None and rig.api_url is not None
         optimum = rig.guided_reach()
         assert optimum.z_star is not None
-        viewer = Viewer(rig.dashboard_port)
+        viewer = Viewer(rig.dashboard_port, secret=rig.dashboard_secret)
         n, alpha = optimum.z_star
         targets = [(max(0.0, n - 0.05), alpha + 0.3), (max(0.0, n - 0.05), alpha - 0.3)]
         series: dict[str, list[tuple[float, Any]]] = {name: [] for name in rig.pids()}

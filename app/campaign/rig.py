@@ -30,6 +30,7 @@ from app.bus.messages import EmptyMsg, JointStateMsg
 from app.bus.schemas import GuidanceState, JsonCodec, Optimum, SimHand
 from app.campaign.analysis import force_N
 from app.campaign.probe import Probe, Stream
+from app.dashboard.roles import SECRET_HEADER
 from app.services.harness import HeadlessSystem
 from app.services.launcher import Launcher, service_command
 from app.services.settings import Settings
@@ -72,14 +73,14 @@ def wait_tcp(host: str, port: int, timeout_s: float) -> None:
             time.sleep(0.05)
 
 
-def wait_http(url: str, timeout_s: float) -> None:
-    """Wait until ``url`` answers an HTTP GET with a status below 500."""
+def wait_http(url: str, timeout_s: float, *, headers: dict[str, str] | None = None) -> None:
+    """Wait until ``url`` answers an HTTP GET (with ``headers``) with a status below 500."""
     import httpx
 
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            if httpx.get(url, timeout=5.0).status_code < 500:
+            if httpx.get(url, headers=headers, timeout=5.0).status_code < 500:
                 return
         except httpx.HTTPError:
             pass
@@ -171,6 +172,7 @@ class Rig:
     api_tokens: dict[Any, str] = field(default_factory=dict)  # role -> token
     api_db: Path | None = None
     dashboard_port: int | None = None
+    dashboard_secret: str | None = None  # what the front door presents to the dashboard (app.dashboard.gate)
 
     @property
     def keys(self) -> Any:
@@ -349,10 +351,12 @@ def open_rig(options: RigOptions | None = None, *, log_dir: Path | None = None) 
         system.start(START_TIMEOUT_S)
         if api_url is not None:
             wait_http(f"{api_url}/api/v1/health", START_TIMEOUT_S)
+        secret = system.launcher.dashboard_secret
         if dashboard_port is not None:  # an HTTP request: a bare connect is a failed websocket handshake it logs
-            wait_http(f"http://127.0.0.1:{dashboard_port}/", START_TIMEOUT_S)
+            headers = {SECRET_HEADER: secret} if secret is not None else None
+            wait_http(f"http://127.0.0.1:{dashboard_port}/", START_TIMEOUT_S, headers=headers)
         probe = Probe(system.session, system.counters)
-        rig = Rig(opts, system, probe, logs, router, relay, api_url, tokens, db, dashboard_port)
+        rig = Rig(opts, system, probe, logs, router, relay, api_url, tokens, db, dashboard_port, secret)
         try:
             yield rig
         finally:

@@ -1,9 +1,10 @@
 """Scripted websocket viewers of the 3D dashboard: connect as the viser page does, drain, leave (or vanish).
 
-A :class:`Viewer` opens the websocket with viser's subprotocol, sends the first camera message (viser
-counts a client from then on) and drains whatever the server sends, counting it. ``close()`` leaves
-politely (a websocket close frame); ``drop()`` vanishes: the TCP socket is reset (SO_LINGER 0) with no close
-frame, as a browser tab that crashed or a laptop whose network went away.
+A :class:`Viewer` opens the websocket with viser's subprotocol and the run's dashboard secret (it stands
+where the front door's proxy would; without the secret the dashboard refuses it at the handshake), sends the
+first camera message (viser counts a client from then on) and drains whatever the server sends, counting
+it. ``close()`` leaves politely (a websocket close frame); ``drop()`` vanishes: the TCP socket is reset
+(SO_LINGER 0) with no close frame, as a browser tab that crashed or a laptop whose network went away.
 """
 
 from __future__ import annotations
@@ -26,11 +27,13 @@ _CAMERA = {
 class Viewer:
     """One viewer on ``ws://127.0.0.1:port/``; ``messages`` counts what arrived."""
 
-    def __init__(self, port: int, *, timeout_s: float = 30.0) -> None:
+    def __init__(self, port: int, *, secret: str | None, timeout_s: float = 30.0) -> None:
         import msgspec.msgpack
         import viser
         from websockets.sync.client import connect
         from websockets.typing import Subprotocol
+
+        from app.dashboard.roles import SECRET_HEADER
 
         deadline = time.monotonic() + timeout_s
         while True:
@@ -38,6 +41,7 @@ class Viewer:
                 self.ws: Any = connect(
                     f"ws://127.0.0.1:{port}/",
                     subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
+                    additional_headers={SECRET_HEADER: secret} if secret is not None else None,
                     max_size=None,
                 )
                 break

@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 from app.errors import NeedleGuideError
+from app.permissions import PermissionRefused
 
 __all__ = ["DashboardError", "PermissionRefused"]
 
 
 class DashboardError(NeedleGuideError, ValueError):
     """A value from a browser (or a setting of the dashboard) is malformed or out of range."""
-
-
-class PermissionRefused(NeedleGuideError):
-    """A connection's role does not allow the action it asked for (enforced on the server)."""

@@ -62,7 +62,7 @@ class ClientPanel:
         self.refused = 0
         gui = client.gui
         allowed = PERMISSIONS[role]
-        gui.add_markdown(f"**Role:** {role.value}" + ("  (view only)" if not allowed else ""))
+        gui.add_markdown(f"**Role:** {role.value}" + ("  (view only)" if allowed <= {"view"} else ""))
         self.status = gui.add_markdown("")
         with gui.add_folder("Guidance"):
             self._add("guidance", gui.add_checkbox("Guidance on", False, disabled="guidance_enable" not in allowed))

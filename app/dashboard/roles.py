@@ -1,37 +1,38 @@
-"""Who may do what on the dashboard, decided on the server for each websocket connection.
+"""The role and the user of a dashboard connection, read once from its websocket upgrade request.
 
-Contract of :func:`role_of`. The front door (app/api) authenticates the browser and proxies its
-websocket to viser on 127.0.0.1; on that proxied upgrade request it sets the header
-``X-NeedleGuide-Role: trainee|supervisor|observer`` (and must drop any such header or ``role`` query
-parameter the browser sent). :func:`role_of` reads, in order, that header, then a ``role`` query
-parameter of the websocket URL (for local development without the front door), and defaults to
-``observer`` when neither is present or the value is not a known role. The role is read once, when the
-connection opens, and is fixed for the life of the connection. The dashboard itself binds only to
-127.0.0.1; it trusts the front door, not the browser.
+Contract of :func:`role_of`. The front door (app/api) authenticates the browser and proxies its websocket
+to viser on 127.0.0.1; on that proxied upgrade request it sets ``X-NeedleGuide-Role: trainee|supervisor|
+observer`` and ``X-NeedleGuide-User``, beside the run's secret (:data:`SECRET_HEADER`).
+The dashboard's listener refuses, before the handshake, every request without that secret
+(:mod:`app.dashboard.gate`), and :func:`role_of` reads the role header only from a request that carries it,
+so the header is believed only when it comes from the front door. A header naming no role, or none at all,
+means ``observer``. The role is fixed for the life of the connection.
 
-Permissions are data (:data:`PERMISSIONS`): trainee drives (the hand on the simulated master, guidance
-on/off, accept, reset, "Run stitch") and may move the simulated needle; the supervisor also sets gains and changes
-the scenario and the system settings (force cap, motion scale, the optimiser's H: ``configure``); the
-observer sees everything and changes nothing. Moving the needle stands in for the
-needle moving in the tissue (the sim plays the tracker); it is given to the trainee too because
-watching z* and the cost map follow the needle is part of the training, and the records compare each
-grasp with the optimum for the needle where it was, so it cannot flatter an attempt.
+Only under ``needleguide service dashboard --insecure-dev`` (no secret, loopback, a warning at start) does
+a ``role`` query parameter of the websocket URL name the role, when no header does; for local development
+without the front door.
+
+What each role may do is :mod:`app.permissions` (one table for the REST API and this dashboard). This
+module imports no viser (the front door's proxy uses its header names).
 """
 
 from __future__ import annotations
 
 import re
 from collections.abc import Mapping
-from enum import StrEnum
-from typing import Any, Literal, get_args
+from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs, urlsplit
 
-from app.dashboard.errors import PermissionRefused
+from app.permissions import PERMISSIONS, Action, Role, check_permission, parse_role
+
+if TYPE_CHECKING:
+    from app.dashboard.gate import Gate
 
 __all__ = [
     "PERMISSIONS",
     "ROLE_HEADER",
     "ROLE_QUERY",
+    "SECRET_HEADER",
     "USER_HEADER",
     "Action",
     "Role",
@@ -43,53 +44,20 @@ __all__ = [
 ]
 
 ROLE_HEADER = "X-NeedleGuide-Role"
-ROLE_QUERY = "role"
+SECRET_HEADER = "X-NeedleGuide-Dashboard-Secret"  # the run's secret, from the front door only
+ROLE_QUERY = "role"  # read only by an --insecure-dev dashboard
 USER_HEADER = "X-NeedleGuide-User"  # the front door's user of the token (names the trainee in the records)
 _USER = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 
-Action = Literal[
-    "accept_grasp",
-    "configure",
-    "drive",
-    "guidance_enable",
-    "move_needle",
-    "reset",
-    "run_stitch",
-    "set_gains",
-    "set_scenario",
-]
 
-
-class Role(StrEnum):
-    TRAINEE = "trainee"
-    SUPERVISOR = "supervisor"
-    OBSERVER = "observer"
-
-
-PERMISSIONS: Mapping[Role, frozenset[Action]] = {
-    Role.TRAINEE: frozenset({"accept_grasp", "drive", "guidance_enable", "move_needle", "reset", "run_stitch"}),
-    Role.SUPERVISOR: frozenset(get_args(Action)),  # every action there is
-    Role.OBSERVER: frozenset(),
-}
-
-
-def _parse(value: str | None) -> Role | None:
-    if value is None:
-        return None
-    try:
-        return Role(value.strip().lower())
-    except ValueError:
-        return None
-
-
-def role_from_request(headers: Mapping[str, str] | Any, path: str) -> Role:
-    """The role of an upgrade request (its headers and its path with the query string)."""
+def role_from_request(headers: Mapping[str, str] | Any, path: str, *, query_allowed: bool = False) -> Role:
+    """The role of an upgrade request (its headers and its path with the query string); the query only
+    when ``query_allowed`` (an --insecure-dev dashboard) and no role header is present."""
     header = headers.get(ROLE_HEADER) if headers is not None else None
-    from_header = _parse(header)
-    if header is not None:  # a header that is present but unknown does not fall through to the query
-        return from_header or Role.OBSERVER
+    if header is not None or not query_allowed:  # a header that is present but unknown does not fall through
+        return parse_role(header) or Role.OBSERVER
     values = parse_qs(urlsplit(path).query).get(ROLE_QUERY, [])
-    return _parse(values[-1] if values else None) or Role.OBSERVER
+    return parse_role(values[-1] if values else None) or Role.OBSERVER
 
 
 def _upgrade_request(client: Any) -> Any:
@@ -105,30 +73,26 @@ def _upgrade_request(client: Any) -> Any:
         return None
 
 
-def role_of(client: Any) -> Role:
-    """The role of a viser ``ClientHandle``: see the module docstring for the contract. Anything missing
-    means observer."""
+def role_of(client: Any, gate: Gate) -> Role:
+    """The role of a viser ``ClientHandle`` whose server's listener is ``gate``: see the module docstring.
+    Anything missing, or a request without the secret, means observer."""
     request = _upgrade_request(client)
-    if request is None:
+    if request is None or not gate.admits(request.headers):
         return Role.OBSERVER
-    return role_from_request(request.headers, request.path)
+    return role_from_request(request.headers, request.path, query_allowed=gate.insecure)
 
 
-def user_of(client: Any) -> str | None:
+def user_of(client: Any, gate: Gate) -> str | None:
     """The user the front door named on the connection's upgrade request (:data:`USER_HEADER`), or None
-    when there is none or it is not a valid user name. Only for the records: permissions go by role."""
+    when there is none, it is not a valid user name, or the request has no secret. Only for the records:
+    permissions go by role."""
     request = _upgrade_request(client)
-    return None if request is None else user_from_headers(request.headers)
+    if request is None or not gate.admits(request.headers):
+        return None
+    return user_from_headers(request.headers)
 
 
 def user_from_headers(headers: Mapping[str, str] | Any) -> str | None:
     """:data:`USER_HEADER` of an upgrade request if it is a valid user name, else None."""
     value = headers.get(USER_HEADER) if headers is not None else None
     return value if isinstance(value, str) and _USER.fullmatch(value) else None
-
-
-def check_permission(role: Role, action: Action) -> None:
-    """Raise :class:`PermissionRefused` unless ``role`` may do ``action``."""
-    if action not in PERMISSIONS[role]:
-        allowed = sorted(r.value for r, actions in PERMISSIONS.items() if action in actions)
-        raise PermissionRefused(f"a {role.value} may not {action.replace('_', ' ')}; allowed for: {', '.join(allowed)}")

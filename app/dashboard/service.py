@@ -13,6 +13,8 @@ follow the trace, live PSM and needle updates wait, and the live pose returns wh
 
 Port: ``Settings.dashboard_port`` (``NEEDLEGUIDE_DASHBOARD_PORT``, default 8080), or ``port=`` to :func:`main`.
 viser moves to the next port when one is taken; the dashboard refuses that (the front door proxies a fixed port).
+Its listener answers 403 to every request without the run's secret (:mod:`app.dashboard.gate`), unless
+``insecure_dev`` (``needleguide service dashboard --insecure-dev``).
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import viser
 
 from app.bus.cdr import JOINT_STATE, POSE_STAMPED
 from app.bus.codec import FrameChecked
@@ -55,6 +56,7 @@ from app.dashboard.commands import CommandHandlers, Outcome
 from app.dashboard.driving import DriveControls
 from app.dashboard.errors import DashboardError
 from app.dashboard.force import force_arrow, guidance_text
+from app.dashboard.gate import gate_for, open_viser
 from app.dashboard.heatmap import heat_map
 from app.dashboard.instrument import InstrumentGeometry, instrument_geometry
 from app.dashboard.lockdown import refuse_share_links
@@ -96,7 +98,9 @@ class TickStats:
 class Dashboard:
     """The viser server, its scene, its per-client panels and the bus subscriptions of one process."""
 
-    def __init__(self, ctx: ServiceContext, *, port: int, rate_hz: float = DEFAULT_RATE_HZ) -> None:
+    def __init__(
+        self, ctx: ServiceContext, *, port: int, rate_hz: float = DEFAULT_RATE_HZ, insecure_dev: bool = False
+    ) -> None:
         if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
             raise DashboardError(f"rate_hz must be in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], got {rate_hz}")
         self.ctx = ctx
@@ -173,7 +177,8 @@ class Dashboard:
                 "manipulability_weight": float(self.problem.cost.w_manip),
             },
         )
-        self.server = viser.ViserServer(host="127.0.0.1", port=port, label="NeedleGuide", verbose=False)
+        self.gate = gate_for(ctx.settings, ctx.counters, insecure_dev=insecure_dev)
+        self.server = open_viser(self.gate, host="127.0.0.1", port=port, label="NeedleGuide", verbose=False)
         if self.server.get_port() != port:
             bound = self.server.get_port()
             self.server.stop()
@@ -255,7 +260,7 @@ class Dashboard:
             self.ctx.log.exception("building the panel of client %s failed", getattr(client, "client_id", "?"))
 
     def _add_panel(self, client: Any) -> None:
-        role = role_of(client)
+        role = role_of(client, self.gate)
         self.roles[client.client_id] = role
         panel = ClientPanel(
             client,
@@ -265,7 +270,7 @@ class Dashboard:
             scenario=self.problem.scenario.name,
             role_for_client=self._role_for,
             let_go=self.drive.let_go,
-            user=user_of(client),
+            user=user_of(client, self.gate),
         )
         self.drive.add_client(client, role)
         with self._panels_lock:
@@ -509,8 +514,15 @@ def _preview_text(playback: StitchPlayback, state: str) -> str:
     return f"**Run stitch** from z = [{z[0]:.3f}, {z[1]:.3f}] ({state}): {playback.flag}"
 
 
-def _body(ctx: ServiceContext, *, port: int, rate_hz: float, on_ready: Callable[[Dashboard], None] | None) -> None:
-    dashboard = Dashboard(ctx, port=port, rate_hz=rate_hz)
+def _body(
+    ctx: ServiceContext,
+    *,
+    port: int,
+    rate_hz: float,
+    on_ready: Callable[[Dashboard], None] | None,
+    insecure_dev: bool,
+) -> None:
+    dashboard = Dashboard(ctx, port=port, rate_hz=rate_hz, insecure_dev=insecure_dev)
     ctx.on_close(dashboard.close)
     ctx.log.info("dashboard on http://127.0.0.1:%d/", port)
     if on_ready is not None:
@@ -524,16 +536,18 @@ def main(
     port: int | None = None,
     rate_hz: float | None = None,
     on_ready: Callable[[Dashboard], None] | None = None,
+    insecure_dev: bool = False,
 ) -> int:
     """Run the dashboard service until SIGINT/SIGTERM (or ``ctx.stop``); ``on_ready`` gets the Dashboard.
-    ``port`` and ``rate_hz`` default to the settings' ``dashboard_port`` and ``dashboard_rate_hz``."""
+    ``port`` and ``rate_hz`` default to the settings' ``dashboard_port`` and ``dashboard_rate_hz``;
+    ``insecure_dev`` admits requests without the front door's secret (:mod:`app.dashboard.gate`)."""
     settings = settings or Settings()
     chosen = settings.dashboard_port if port is None else port
     tick_hz = settings.dashboard_rate_hz if rate_hz is None else rate_hz
     return run_service(
         "dashboard",
         settings,
-        lambda ctx: _body(ctx, port=chosen, rate_hz=tick_hz, on_ready=on_ready),
+        lambda ctx: _body(ctx, port=chosen, rate_hz=tick_hz, on_ready=on_ready, insecure_dev=insecure_dev),
     )
 
 

@@ -148,11 +148,14 @@ def _drain(ws: Any) -> None:
         return
 
 
-def _connect_viewers(port: int, count: int, log: Callable[[str], None]) -> list[Any]:
-    """``count`` websocket viewers on the dashboard (as a browser connects), each draining what viser sends."""
+def _connect_viewers(port: int, count: int, log: Callable[[str], None], *, secret: str | None) -> list[Any]:
+    """``count`` websocket viewers on the dashboard (as the front door's proxy connects a browser: with the
+    run's ``secret``), each draining what viser sends."""
     import msgspec.msgpack
     import viser
     from websockets.sync.client import connect
+
+    from app.dashboard.roles import SECRET_HEADER
 
     viewers = []
     camera = {
@@ -164,7 +167,12 @@ def _connect_viewers(port: int, count: int, log: Callable[[str], None]) -> list[
         deadline = time.monotonic() + 30.0
         while True:
             try:
-                ws = connect(f"ws://127.0.0.1:{port}/", subprotocols=[f"viser-v{viser.__version__}"], max_size=None)  # type: ignore[list-item]
+                ws = connect(
+                    f"ws://127.0.0.1:{port}/",
+                    subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+                    additional_headers={SECRET_HEADER: secret} if secret is not None else None,
+                    max_size=None,
+                )
                 break
             except OSError:
                 if time.monotonic() > deadline:
@@ -235,7 +243,8 @@ def run_bus_benchmark(
         with _running(system):
             app, robot = system.keys.app, system.keys.robot
             optimum = system.wait_for(app.optimiser_optimum, JsonCodec(Optimum), lambda m: m.feasible, 60.0)
-            open_viewers = _connect_viewers(dashboard_port, viewers, log) if ui and viewers > 0 else []
+            secret = system.launcher.dashboard_secret
+            open_viewers = _connect_viewers(dashboard_port, viewers, log, secret=secret) if ui and viewers > 0 else []
             counters = system.counters
             subs: list[Any] = [
                 declare_subscriber(

@@ -11,13 +11,17 @@ SIGTERM) stops everything: SIGTERM to each child, SIGKILL after ``STOP_TIMEOUT_S
 Unless headless, the system also runs the 3D dashboard (viser, on 127.0.0.1 only) and the front door
 (``api``), the one address a browser opens: it proxies the dashboard under ``/view/``. On the embedded
 default (no tokens configured) :func:`plan_front_door` makes one fresh token per role, hands them to the
-``api`` child as ``NEEDLEGUIDE_API_TOKENS`` and gives the sign-in links to print, as Jupyter does.
+``api`` child as ``NEEDLEGUIDE_API_TOKENS`` and gives the sign-in links to print, as Jupyter does. Whenever it
+runs the dashboard, the launcher makes a fresh secret for the run (``NEEDLEGUIDE_DASHBOARD_SECRET``, 32 random
+bytes, :attr:`Launcher.dashboard_secret`) that the front door presents to it and without which the dashboard
+refuses every request (:mod:`app.dashboard.gate`).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -27,6 +31,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TextIO
+
+from pydantic import SecretStr
 
 from app.services.settings import DEFAULT_ROUTER, Settings
 
@@ -91,7 +97,8 @@ def service_command(name: str, connect: str) -> list[str]:
 def _environment(settings: Settings) -> dict[str, str]:
     """The launcher's settings, handed to the children as ``NEEDLEGUIDE_*`` variables."""
     env = dict(os.environ)
-    for name, value in settings.model_dump().items():
+    for name, dumped in settings.model_dump().items():
+        value = dumped.get_secret_value() if isinstance(dumped, SecretStr) else dumped
         if name != "connect" and value is not None:
             # pydantic-settings reads complex fields (frames, the registration) from the environment as JSON
             complex_value = isinstance(value, dict | list | tuple)
@@ -136,6 +143,10 @@ class Launcher:
         self.out = out or sys.stdout
         self.command = command
         self.extra_env = dict(extra_env or {})
+        # One secret per run, the same for every restart; only the front door (api) presents it to the dashboard.
+        self.dashboard_secret: str | None = secrets.token_urlsafe(32) if "dashboard" in self.services else None
+        if self.dashboard_secret is not None:
+            self.extra_env["NEEDLEGUIDE_DASHBOARD_SECRET"] = self.dashboard_secret
         self.stop_event = threading.Event()
         self._router: Any = None
         self._lock = threading.Lock()
@@ -224,6 +235,8 @@ class Launcher:
     # ------------------------------------------------------------------ helpers
     def _spawn(self, service: ManagedService) -> None:
         env = {**_environment(self.settings), **self.extra_env}
+        if service.name not in UI_SERVICES:  # the dashboard's secret is for it and the front door only
+            env.pop("NEEDLEGUIDE_DASHBOARD_SECRET", None)
         service.process = subprocess.Popen(self.command(service.name, self.connect), env=env)
         service.started_at = time.monotonic()
         again = f" (restart #{service.restarts})" if service.restarts else ""

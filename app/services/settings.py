@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, check_endpoints
@@ -22,6 +22,7 @@ from app.kinematics.se3 import matrix_from_quaternion_xyzw
 __all__ = ["DEFAULT_ROUTER", "DVRK_FRAMES", "Settings"]
 
 DEFAULT_ROUTER = DEFAULT_ROUTER_ENDPOINT
+MIN_SECRET_CHARS = 32  # a dashboard secret (app.dashboard.gate): the launcher's have 43
 
 # Where a real dVRK 2.x differs from RobotKeys.frame_of's rules (what the simulator publishes). Its
 # measured_cp carries ReferenceFrame "<arm>_base" (sawIntuitiveResearchKit mtsIntuitiveResearchKitArm.cpp),
@@ -96,6 +97,11 @@ class Settings(BaseSettings):
     dashboard_port: int = Field(
         default=8080, ge=1, le=65535, description="port of the 3D dashboard (viser) on 127.0.0.1 the front door proxies"
     )
+    dashboard_secret: SecretStr | None = Field(
+        default=None,
+        description="what the front door presents to the dashboard on every proxied request (app.dashboard.gate); "
+        "`needleguide up` makes a fresh one per run; set it only where the two are started apart (containers)",
+    )
 
     @field_validator("connect")
     @classmethod
@@ -105,6 +111,13 @@ class Settings(BaseSettings):
         except SessionError as exc:
             raise ValueError(str(exc)) from exc
         return endpoint
+
+    @field_validator("dashboard_secret")
+    @classmethod
+    def _long_secret(cls, secret: SecretStr | None) -> SecretStr | None:
+        if secret is not None and len(secret.get_secret_value()) < MIN_SECRET_CHARS:
+            raise ValueError(f"dashboard_secret needs at least {MIN_SECRET_CHARS} characters (32 random bytes)")
+        return secret
 
     @field_validator("teleoperation_registration_xyzw")
     @classmethod

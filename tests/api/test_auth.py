@@ -1,4 +1,5 @@
-"""Authentication, roles, Origin and CORS: 401 without a valid token, 403 for the wrong role or origin."""
+"""Authentication, roles, Origin and CORS: 401 without a valid token (or with one in the URL), 403 for the wrong
+role or origin."""
 
 from __future__ import annotations
 
@@ -23,9 +24,9 @@ READS = [
 # (method, path, body): every state-changing endpoint, with a body that is valid for it.
 CHANGES = [
     ("PUT", "/api/v1/gains", {"mass": [1.5] * 6, "stiffness": [100.0] * 6, "damping": [20.0] * 6}),
-    ("PUT", "/api/v1/gains/lock", {"locked": False}),
     ("PUT", "/api/v1/scenarios/current", {"name": "paper-exp1"}),
     ("POST", "/api/v1/grasp/accept", None),
+    ("POST", "/api/v1/stitch/run", None),
     ("POST", "/api/v1/sessions/attempts", {}),
     ("POST", "/api/v1/sessions/attempts/1/end", {"status": "abandoned"}),
 ]
@@ -61,30 +62,45 @@ def test_trainee_limits(door: FrontDoor) -> None:
     gains = CHANGES[0][2]
     with door.client("trainee") as trainee:
         assert trainee.put("/api/v1/scenarios/current", json={"name": "paper-exp1"}).status_code == 403
-        assert trainee.put("/api/v1/gains/lock", json={"locked": False}).status_code == 403
-        locked = trainee.put("/api/v1/gains", json=gains)
-        assert locked.status_code == 403 and "locked" in locked.json()["detail"]
+        refused = trainee.put("/api/v1/gains", json=gains)
+        assert refused.status_code == 403, refused.text
+        assert refused.json()["detail"] == "a trainee may not set gains; allowed for: supervisor"
         assert trainee.post("/api/v1/sessions/attempts", json={"trainee": "someone-else"}).status_code == 403
 
 
-def test_query_token_and_the_sign_in_cookie(door: FrontDoor) -> None:
+@pytest.mark.parametrize("path", [p for p in READS if p.startswith("/api/v1/")])
+def test_a_token_in_the_url_of_the_api_is_refused_and_says_why(door: FrontDoor, path: str) -> None:
+    with door.client() as anonymous, door.client("observer") as observer:
+        for client in (anonymous, observer):  # even beside a valid header: the URL already leaked it
+            response = client.get(path, params={"token": door.tokens["observer"]})
+            assert response.status_code == 401, response.text
+            assert "a token in the URL is accepted only by a sign-in link" in response.json()["detail"]
+
+
+def test_a_query_token_on_a_change_is_refused(door: FrontDoor) -> None:
+    with door.client() as anonymous:
+        response = anonymous.post("/api/v1/sessions/attempts", params={"token": door.tokens["supervisor"]}, json={})
+    assert response.status_code == 401 and "sign-in link" in response.json()["detail"]
+
+
+def test_the_sign_in_link_sets_the_cookie_which_then_signs_requests_in(door: FrontDoor) -> None:
     with door.client() as browser:
-        assert browser.get("/api/v1/state", params={"token": door.tokens["observer"]}).status_code == 200
         signed_in = browser.get("/", params={"token": door.tokens["supervisor"]})
         assert signed_in.status_code == 200 and "supervisor" in signed_in.text
         assert "token=" not in str(signed_in.url)  # the redirect took the token out of the address
         cookie = browser.cookies.get("needleguide_token")
         assert cookie == door.tokens["supervisor"]
+        assert browser.get("/api/v1/state").status_code == 200  # the cookie signs API reads in
         # A cookie alone does not change state: a page must also send the front door's Origin.
-        assert browser.put("/api/v1/gains/lock", json={"locked": True}).status_code == 403
-        ok = browser.put("/api/v1/gains/lock", json={"locked": True}, headers={"Origin": door.origin})
-        assert ok.status_code == 200 and ok.json() == {"locked": True}
+        assert browser.post("/api/v1/sessions/attempts", json={}).status_code == 403
+        ok = browser.post("/api/v1/sessions/attempts", json={}, headers={"Origin": door.origin})
+        assert ok.status_code == 201 and ok.json()["trainee"] == "supervisor"
         assert browser.get("/", params={"token": "y" * 43}).status_code == 401
 
 
 def test_a_foreign_origin_is_refused_and_cors_is_closed(door: FrontDoor) -> None:
     with door.client("supervisor") as supervisor:
-        foreign = supervisor.put("/api/v1/gains/lock", json={"locked": True}, headers={"Origin": "http://evil.example"})
+        foreign = supervisor.post("/api/v1/sessions/attempts", json={}, headers={"Origin": "http://evil.example"})
         assert foreign.status_code == 403 and "origin" in foreign.json()["detail"]
         read = supervisor.get("/api/v1/state", headers={"Origin": "http://evil.example"})
         assert read.status_code == 200 and "access-control-allow-origin" not in read.headers

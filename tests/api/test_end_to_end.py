@@ -60,14 +60,11 @@ def _wait_state(door: FrontDoor, ready: str, timeout_s: float = 90.0) -> dict:  
 def test_gains_set_through_the_api_are_in_force(system: HeadlessSystem, live: FrontDoor) -> None:
     with live.client("supervisor") as supervisor, live.client("trainee") as trainee:
         before = supervisor.get("/api/v1/gains")
-        assert before.status_code == 200 and before.json()["locked"] is True
+        assert before.status_code == 200, before.text
         changed = supervisor.put("/api/v1/gains", json=GAINS)
         assert changed.status_code == 200, changed.text
         assert changed.json()["confirmed"] is True
-        assert trainee.put("/api/v1/gains", json=GAINS).status_code == 403  # locked
-        assert supervisor.put("/api/v1/gains/lock", json={"locked": False}).json() == {"locked": False}
-        assert trainee.put("/api/v1/gains", json=GAINS).status_code == 200
-        supervisor.put("/api/v1/gains/lock", json={"locked": True})
+        assert trainee.put("/api/v1/gains", json=GAINS).status_code == 403  # the supervisor tunes the controller
     in_force = get_config(system.session, system.keys.app, "guidance").values
     for name, values in GAINS.items():
         np.testing.assert_allclose(in_force[name], values)  # type: ignore[arg-type]

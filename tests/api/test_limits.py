@@ -40,11 +40,11 @@ def test_commands_are_rate_limited_per_token(bus_endpoint: str, tmp_path: Path) 
         d.client("supervisor") as supervisor,
         d.client("trainee") as trainee,
     ):
-        codes = [supervisor.put("/api/v1/gains/lock", json={"locked": True}).status_code for _ in range(30)]
+        codes = [supervisor.post("/api/v1/sessions/attempts", json={}).status_code for _ in range(30)]
         # Another token has its own bucket; reads are not commands.
         other = trainee.post("/api/v1/sessions/attempts", json={}).status_code
         read = supervisor.get("/api/v1/state").status_code
-    assert codes[:20] == [200] * 20, codes  # the burst (30 requests take far less than the 1 s a refill takes)
+    assert codes[:20] == [201] * 20, codes  # the burst (30 requests take far less than the 1 s a refill takes)
     assert 429 in codes[20:]
     assert other == 201 and read == 200
 
@@ -106,7 +106,6 @@ _field_bodies = st.fixed_dictionaries(
         "mass": _json,
         "stiffness": _json,
         "damping": _json,
-        "locked": _json,
         "name": _json,
         "trainee": _json,
         "status": _json,
@@ -115,7 +114,6 @@ _field_bodies = st.fixed_dictionaries(
 _targets = st.sampled_from(
     [
         ("PUT", "/api/v1/gains"),
-        ("PUT", "/api/v1/gains/lock"),
         ("PUT", "/api/v1/scenarios/current"),
         ("POST", "/api/v1/sessions/attempts"),
         ("POST", "/api/v1/sessions/attempts/1/end"),

@@ -1,8 +1,9 @@
 """The 3D view through the front door: a real viser server behind the real front door under uvicorn.
 
 The browser side is a raw websocket client that sends what a page could (any header, any query); the
-dashboard side is a bare ``viser.ViserServer`` whose connect callback records :func:`role_of` of each
-client, and, for the relay itself, a plain websocket echo server that records the upgrade requests it gets.
+dashboard side is a bare ``viser.ViserServer`` behind the front-door gate (:func:`app.dashboard.gate.open_viser`)
+whose connect callback records :func:`role_of` of each client, and, for the relay itself, a plain websocket echo
+server that records the upgrade requests it gets.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 import httpx
 import pytest
 import viser
+from pydantic import SecretStr
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 from websockets.sync.server import Server, ServerConnection, serve
@@ -26,10 +28,12 @@ from app.api.auth import COOKIE_NAME
 from app.api.proxy import VIEW_CSP, sendable_close_code
 from app.api.settings import Role as ApiRole
 from app.bus.session import free_tcp_port
-from app.dashboard.roles import ROLE_HEADER, USER_HEADER, Role, role_of
+from app.dashboard.gate import Gate, open_viser
+from app.dashboard.roles import ROLE_HEADER, SECRET_HEADER, USER_HEADER, Role, role_of
 from app.services.settings import Settings
 from tests.api.conftest import FrontDoor, api_settings
 from tests.api.conftest import serve as serve_front_door
+from tests.dashboard.support import FRONT_DOOR_SECRET
 from tests.dashboard.wsclient import RawClient
 
 VISER_INDEX = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
@@ -50,6 +54,7 @@ class Viewer:
 
     server: viser.ViserServer
     port: int
+    gate: Gate
     roles: dict[int, Role] = field(default_factory=dict)
 
     def new_role(self, before: set[int], timeout_s: float = 10.0) -> Role:
@@ -61,9 +66,10 @@ class Viewer:
 @pytest.fixture(scope="module")
 def viewer() -> Iterator[Viewer]:
     port = free_tcp_port()
-    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
-    found = Viewer(server, port)
-    server.on_client_connect(lambda client: found.roles.__setitem__(client.client_id, role_of(client)))
+    gate = Gate(FRONT_DOOR_SECRET)
+    server = open_viser(gate, host="127.0.0.1", port=port, verbose=False)
+    found = Viewer(server, port, gate)
+    server.on_client_connect(lambda client: found.roles.__setitem__(client.client_id, role_of(client, gate)))
     server.scene.add_frame("/marker")
     yield found
     server.stop()
@@ -72,7 +78,7 @@ def viewer() -> Iterator[Viewer]:
 @pytest.fixture(scope="module")
 def door(bus_endpoint: str, viewer: Viewer, tmp_path_factory: pytest.TempPathFactory) -> Iterator[FrontDoor]:
     tmp = tmp_path_factory.mktemp("proxy")
-    settings = Settings(connect=bus_endpoint, dashboard_port=viewer.port)
+    settings = Settings(connect=bus_endpoint, dashboard_port=viewer.port, dashboard_secret=SecretStr(FRONT_DOOR_SECRET))
     with serve_front_door(settings, api_settings(tmp)) as d:
         yield d
 
@@ -221,7 +227,8 @@ def echo() -> Iterator[Echo]:
 @pytest.fixture(scope="module")
 def echo_door(bus_endpoint: str, echo: Echo, tmp_path_factory: pytest.TempPathFactory) -> Iterator[FrontDoor]:
     tmp = tmp_path_factory.mktemp("echo")
-    with serve_front_door(Settings(connect=bus_endpoint, dashboard_port=echo.port), api_settings(tmp)) as d:
+    settings = Settings(connect=bus_endpoint, dashboard_port=echo.port, dashboard_secret=SecretStr(FRONT_DOOR_SECRET))
+    with serve_front_door(settings, api_settings(tmp)) as d:
         yield d
 
 
@@ -259,7 +266,7 @@ def test_frames_both_ways_and_only_the_role_goes_upstream(echo_door: FrontDoor, 
         USER_HEADER: "mallory",
         "Authorization": f"Bearer {echo_door.tokens['trainee']}",
     }
-    with _echo_client(echo_door, path="/view/sub/path?role=supervisor&token=abc", headers=spoof) as ws:
+    with _echo_client(echo_door, path="/view/sub/path?role=supervisor&darkMode", headers=spoof) as ws:
         big = bytes(range(256)) * 8192  # 2 MiB binary frame
         ws.send(big)
         assert ws.recv() == big
@@ -268,13 +275,14 @@ def test_frames_both_ways_and_only_the_role_goes_upstream(echo_door: FrontDoor, 
         assert ws.subprotocol == SUBPROTOCOL
     path, headers, subprotocols = echo.requests[-1]
     lowered = {k.lower(): v for k, v in headers.items()}
-    assert path == "/sub/path"  # no query reaches the dashboard: neither role= nor token=
+    assert path == "/sub/path"  # no query reaches the dashboard: no role= (and a token= is a 401 here)
     assert lowered[ROLE_HEADER.lower()] == "trainee"  # from the token (the cookie), not the browser's header
     assert sum(1 for k in headers if k.lower() == ROLE_HEADER.lower()) == 1
     assert [v for k, v in headers.items() if k.lower() == USER_HEADER.lower()] == [
         echo_door.api.tokens[echo_door.tokens["trainee"]].user
     ]  # the token's user, once; the browser's claim ("mallory") never goes upstream
     assert "cookie" not in lowered and "authorization" not in lowered and "origin" not in lowered
+    assert [v for k, v in headers.items() if k.lower() == SECRET_HEADER.lower()] == [FRONT_DOOR_SECRET]
     assert subprotocols == [SUBPROTOCOL]
 
 

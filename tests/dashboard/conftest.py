@@ -11,7 +11,7 @@ from app.bus.session import free_tcp_port
 from app.dashboard.service import Dashboard, main
 from app.services.harness import HeadlessSystem
 from app.services.settings import Settings
-from tests.dashboard.support import wait_until
+from tests.dashboard.support import wait_until, with_secret
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +21,10 @@ def live() -> Iterator[tuple[HeadlessSystem, Dashboard]]:
         ready: list[Dashboard] = []
         port = free_tcp_port()
         thread = threading.Thread(
-            target=main, args=(system.settings,), kwargs={"port": port, "on_ready": ready.append}, daemon=True
+            target=main,
+            args=(with_secret(system.settings),),
+            kwargs={"port": port, "on_ready": ready.append},
+            daemon=True,
         )
         thread.start()
         system.wait_alive(["dashboard"], timeout_s=30.0)  # the liveliness token needleguide/alive/dashboard

@@ -1,8 +1,10 @@
-"""Helpers shared by the dashboard tests: waiting on a condition, finding a new client's panel, a stand-in
-robot that publishes the PSM joints and the MTM pose, and an inbox of bus messages."""
+"""Helpers shared by the dashboard tests: the front door's secret and headers, waiting on a condition, finding a
+new client's panel, a stand-in robot that publishes the PSM joints and the MTM pose, and an inbox of bus
+messages."""
 
 from __future__ import annotations
 
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -10,17 +12,30 @@ from types import TracebackType
 from typing import Any, Generic, TypeVar
 
 import numpy as np
+from pydantic import SecretStr
 
 from app.bus.cdr import JOINT_STATE, POSE_STAMPED
 from app.bus.codec import Codec
 from app.bus.messages import JointStateMsg, PoseMsg, Stamp
 from app.bus.session import STATE, declare_publisher, declare_subscriber
-from app.dashboard.roles import Role
+from app.dashboard.roles import ROLE_HEADER, SECRET_HEADER, Role
 from app.dashboard.service import Dashboard
 from app.grasp import GraspProblem
 from app.services.harness import HeadlessSystem
+from app.services.settings import Settings
 
 T = TypeVar("T")
+FRONT_DOOR_SECRET = secrets.token_urlsafe(32)  # what the front door would present (app.dashboard.gate)
+
+
+def with_secret(settings: Settings) -> Settings:
+    """``settings`` with :data:`FRONT_DOOR_SECRET` as the dashboard's secret (the launcher makes one per run)."""
+    return settings.model_copy(update={"dashboard_secret": SecretStr(FRONT_DOOR_SECRET)})
+
+
+def as_front_door(role: str, **headers: str) -> dict[str, str]:
+    """The upgrade headers of the front door's proxy for a browser of ``role``: the secret and the role."""
+    return {SECRET_HEADER: FRONT_DOOR_SECRET, ROLE_HEADER: role, **headers}
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = 10.0, what: str = "condition") -> None:

@@ -12,20 +12,22 @@ from app.dashboard.gains_form import FIELDS, derived, form_from_gains, gains_fro
 from app.dashboard.roles import PERMISSIONS, USER_HEADER, Role, role_from_request, user_from_headers
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 
-ROLE_CASES = [
-    ({}, "/", Role.OBSERVER),
-    ({"X-NeedleGuide-Role": "trainee"}, "/", Role.TRAINEE),
-    ({"X-NeedleGuide-Role": "Supervisor "}, "/", Role.SUPERVISOR),
-    ({"X-NeedleGuide-Role": "admin"}, "/?role=supervisor", Role.OBSERVER),  # bad header: no fall-through
-    ({}, "/?role=trainee", Role.TRAINEE),
-    ({}, "/?role=root", Role.OBSERVER),
-    ({}, "/?role=", Role.OBSERVER),
+ROLE_CASES = [  # (headers, path, the role behind the front door, the role of an --insecure-dev dashboard)
+    ({}, "/", Role.OBSERVER, Role.OBSERVER),
+    ({"X-NeedleGuide-Role": "trainee"}, "/", Role.TRAINEE, Role.TRAINEE),
+    ({"X-NeedleGuide-Role": "Supervisor "}, "/", Role.SUPERVISOR, Role.SUPERVISOR),
+    ({"X-NeedleGuide-Role": "admin"}, "/?role=supervisor", Role.OBSERVER, Role.OBSERVER),  # no fall-through
+    ({}, "/?role=trainee", Role.OBSERVER, Role.TRAINEE),  # the query names a role in insecure dev mode only
+    ({}, "/?role=supervisor", Role.OBSERVER, Role.SUPERVISOR),
+    ({}, "/?role=root", Role.OBSERVER, Role.OBSERVER),
+    ({}, "/?role=", Role.OBSERVER, Role.OBSERVER),
 ]
 
 
-@pytest.mark.parametrize(("headers", "path", "expected"), ROLE_CASES)
-def test_role_from_request(headers: dict[str, str], path: str, expected: Role) -> None:
+@pytest.mark.parametrize(("headers", "path", "expected", "insecure_dev"), ROLE_CASES)
+def test_role_from_request(headers: dict[str, str], path: str, expected: Role, insecure_dev: Role) -> None:
     assert role_from_request(headers, path) is expected
+    assert role_from_request(headers, path, query_allowed=True) is insecure_dev
 
 
 @pytest.mark.parametrize(
@@ -70,8 +72,8 @@ def test_observer_changes_nothing() -> None:
         handlers.set_scenario(Role.OBSERVER, "paper-exp1"),
     ]
     assert not any(o.ok for o in outcomes) and sent == [] and handlers.refused == 5
-    assert "observer may not set gains" in outcomes[0].message
-    assert PERMISSIONS[Role.OBSERVER] == frozenset()
+    assert outcomes[0].message == "an observer may not set gains; allowed for: supervisor"
+    assert PERMISSIONS[Role.OBSERVER] == frozenset({"view"})
 
 
 def test_trainee_drives_but_does_not_set_gains() -> None:

@@ -15,11 +15,11 @@ from app.bus.schemas import JsonCodec, Optimum
 from app.bus.session import free_tcp_port
 from app.dashboard.driving import GIZMO_NAMES
 from app.dashboard.hand import wxyz_from_transform
-from app.dashboard.roles import ROLE_HEADER, Role
+from app.dashboard.roles import Role
 from app.dashboard.service import Dashboard, TickStats, main
 from app.services.harness import HeadlessSystem
 from app.services.settings import Settings
-from tests.dashboard.support import Inbox, new_panel, wait_until
+from tests.dashboard.support import Inbox, as_front_door, new_panel, wait_until, with_secret
 from tests.dashboard.wsclient import RawClient
 
 
@@ -29,7 +29,7 @@ def simulated() -> Iterator[tuple[HeadlessSystem, Dashboard]]:
         ready: list[Dashboard] = []
         thread = threading.Thread(
             target=main,
-            args=(system.settings,),
+            args=(with_secret(system.settings),),
             kwargs={"port": free_tcp_port(), "on_ready": ready.append},
             daemon=True,
         )
@@ -58,7 +58,7 @@ def test_the_tool_follows_the_hand_gizmo_through_the_simulated_master(
 ) -> None:
     _, dash = simulated
     before = set(dash.panels)
-    with RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as client:
+    with RawClient(dash.port, headers=as_front_door("trainee")) as client:
         panel = new_panel(dash, Role.TRAINEE, before)
         owner = panel.client.client_id
         assert dash.instrument is not None
@@ -87,7 +87,7 @@ def test_a_needle_drag_reoptimises_while_the_scene_keeps_ticking(simulated: tupl
     before = set(dash.panels)
     with (
         Inbox(system, system.keys.app.optimiser_optimum, JsonCodec(Optimum)) as optima,
-        RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as client,
+        RawClient(dash.port, headers=as_front_door("trainee")) as client,
     ):
         panel = new_panel(dash, Role.TRAINEE, before)
         owner = panel.client.client_id

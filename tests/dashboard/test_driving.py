@@ -18,13 +18,13 @@ from app.bus.schemas import JsonCodec, NeedleNudge, SimHand
 from app.control.master_slave import MasterSlaveMapping
 from app.dashboard.driving import GIZMO_NAMES
 from app.dashboard.hand import HAND_GRIPPER_RAD, HAND_REACH_S, JOG_STEP_M, wxyz_from_transform
-from app.dashboard.roles import ROLE_HEADER, Role
+from app.dashboard.roles import Role
 from app.dashboard.service import Dashboard
 from app.grasp import GraspProblem
 from app.grasp.stitch import axis_angle_matrix
 from app.kinematics.se3 import Array, make_transform, matrix_from_quaternion_xyzw, matrix_from_rpy, transform_inverse
 from app.services.harness import HeadlessSystem
-from tests.dashboard.support import Inbox, StandInRobot, new_panel, wait_until
+from tests.dashboard.support import Inbox, StandInRobot, as_front_door, new_panel, wait_until
 from tests.dashboard.wsclient import RawClient
 
 Q_PSM = np.array([0.1, -0.15, 0.12, 0.2, 0.1, -0.05])
@@ -89,7 +89,7 @@ def test_trainee_drag_sends_the_hand_to_the_mtm_pose_that_maps_back_to_the_gizmo
     before = set(dash.panels)
     with (
         Inbox(system, system.keys.app.sim_hand, JsonCodec(SimHand)) as hands,
-        RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as client,
+        RawClient(dash.port, headers=as_front_door("trainee")) as client,
     ):
         panel = new_panel(dash, Role.TRAINEE, before)
         owner = panel.client.client_id
@@ -119,7 +119,7 @@ def test_a_jog_key_moves_the_held_hand_one_millimetre_along_the_tool_axis(
     before = set(dash.panels)
     with (
         Inbox(system, system.keys.app.sim_hand, JsonCodec(SimHand)) as hands,
-        RawClient(dash.port, headers={ROLE_HEADER: "supervisor"}) as client,
+        RawClient(dash.port, headers=as_front_door("supervisor")) as client,
     ):
         panel = new_panel(dash, Role.SUPERVISOR, before)
         owner = panel.client.client_id
@@ -142,8 +142,8 @@ def test_observer_has_no_gizmo_and_forged_gizmo_messages_publish_nothing(
     with (
         Inbox(system, system.keys.app.sim_hand, JsonCodec(SimHand)) as hands,
         Inbox(system, system.keys.app.command("needle_nudge"), JsonCodec(NeedleNudge)) as nudges,
-        RawClient(dash.port, headers={ROLE_HEADER: "trainee"}),
-        RawClient(dash.port, headers={ROLE_HEADER: "observer"}, query="?role=trainee") as observer,
+        RawClient(dash.port, headers=as_front_door("trainee")),
+        RawClient(dash.port, headers=as_front_door("observer"), query="?role=trainee") as observer,
     ):
         trainee = new_panel(dash, Role.TRAINEE, before).client.client_id
         watcher = new_panel(dash, Role.OBSERVER, before).client.client_id
@@ -187,7 +187,7 @@ def test_bad_gizmo_poses_are_refused_counted_shown_and_put_back(
     before = set(dash.panels)
     with (
         Inbox(system, system.keys.app.sim_hand, JsonCodec(SimHand)) as hands,
-        RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as client,
+        RawClient(dash.port, headers=as_front_door("trainee")) as client,
     ):
         panel = new_panel(dash, Role.TRAINEE, before)
         owner = panel.client.client_id
@@ -212,7 +212,7 @@ def test_needle_drag_sends_nudges_that_compose_to_the_gizmo_pose(
     before = set(dash.panels)
     with (
         Inbox(system, system.keys.app.command("needle_nudge"), JsonCodec(NeedleNudge)) as nudges,
-        RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as client,
+        RawClient(dash.port, headers=as_front_door("trainee")) as client,
     ):
         panel = new_panel(dash, Role.TRAINEE, before)
         owner = panel.client.client_id
@@ -247,7 +247,7 @@ def test_let_go_releases_the_master(
     before = set(dash.panels)
     with (
         Inbox(system, system.keys.app.sim_hand, JsonCodec(SimHand)) as hands,
-        RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as client,
+        RawClient(dash.port, headers=as_front_door("trainee")) as client,
     ):
         panel = new_panel(dash, Role.TRAINEE, before)
         owner = panel.client.client_id
@@ -271,7 +271,7 @@ def test_scene_rate_with_five_viewers_while_one_drags(
     system, dash = live
     roles = ["trainee", "trainee", "supervisor", "observer", "observer"]
     before = set(dash.panels)
-    clients = [RawClient(dash.port, headers={ROLE_HEADER: role}) for role in roles]
+    clients = [RawClient(dash.port, headers=as_front_door(role)) for role in roles]
     try:
         wait_until(lambda: len(set(dash.panels) - before) == 5, 10.0, "five panels")
         driver = clients[0]
@@ -331,7 +331,7 @@ def test_a_reset_from_anyone_releases_the_hand(
 
     system, dash = live
     before = set(dash.panels)
-    with RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as client:
+    with RawClient(dash.port, headers=as_front_door("trainee")) as client:
         owner = new_panel(dash, Role.TRAINEE, before).client.client_id
         client.gizmo(GIZMO_NAMES["hand"], owner, phase="start")
         wait_until(lambda: dash.drive.coupling is not None, 5.0, "holding the master")

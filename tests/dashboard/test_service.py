@@ -13,17 +13,18 @@ from app.bus.cdr import JOINT_STATE
 from app.bus.messages import JointStateMsg, Stamp
 from app.bus.schemas import Gains, GuidanceState, JsonCodec
 from app.bus.session import STATE, declare_publisher, declare_subscriber
-from app.dashboard.roles import ROLE_HEADER, Role
+from app.dashboard.roles import Role
 from app.dashboard.service import Dashboard
 from app.grasp import GraspProblem
 from app.services.harness import HeadlessSystem
-from tests.dashboard.support import new_panel, wait_until
+from tests.dashboard.support import as_front_door, new_panel, wait_until
 from tests.dashboard.wsclient import RawClient
 
 
-def test_page_is_served_on_loopback(live: tuple[HeadlessSystem, Dashboard]) -> None:
+def test_page_is_served_on_loopback_to_the_front_door(live: tuple[HeadlessSystem, Dashboard]) -> None:
     _, dash = live
-    with urllib.request.urlopen(f"http://127.0.0.1:{dash.port}/", timeout=5) as response:
+    request = urllib.request.Request(f"http://127.0.0.1:{dash.port}/", headers=as_front_door("observer"))
+    with urllib.request.urlopen(request, timeout=5) as response:
         body = response.read().decode()
         assert response.status == 200 and "text/html" in response.headers["Content-Type"]
     assert "<html" in body.lower()
@@ -65,7 +66,7 @@ def test_observer_cannot_change_a_gain(live: tuple[HeadlessSystem, Dashboard]) -
     system, dash = live
     watch = GainsWatch(system)
     before = set(dash.panels)
-    with RawClient(dash.port, headers={ROLE_HEADER: "observer"}, query="?role=supervisor") as client:
+    with RawClient(dash.port, headers=as_front_door("observer"), query="?role=supervisor") as client:
         panel = new_panel(dash, Role.OBSERVER, before)
         kp = panel.inputs["Kp_trans"]
         original = kp.value
@@ -84,7 +85,7 @@ def test_supervisor_unstable_gains_refused_stable_gains_sent(live: tuple[Headles
     system, dash = live
     watch = GainsWatch(system)
     before = set(dash.panels)
-    with RawClient(dash.port, headers={ROLE_HEADER: "supervisor"}) as client:
+    with RawClient(dash.port, headers=as_front_door("supervisor")) as client:
         panel = new_panel(dash, Role.SUPERVISOR, before)
         applied = dict(panel.form_values())
         client.gui_update(panel.inputs["M_trans"]._impl.uuid, value=0.1)
@@ -108,7 +109,7 @@ def test_supervisor_unstable_gains_refused_stable_gains_sent(live: tuple[Headles
 
 def test_scene_rate_with_five_viewers(live: tuple[HeadlessSystem, Dashboard]) -> None:
     _, dash = live
-    clients = [RawClient(dash.port, headers={ROLE_HEADER: "observer"}) for _ in range(5)]
+    clients = [RawClient(dash.port, headers=as_front_door("observer")) for _ in range(5)]
     try:
         wait_until(lambda: len(dash.panels) >= 5, 10.0, "five panels")
         ticks0, t0 = dash.stats.ticks, time.monotonic()

@@ -13,14 +13,14 @@ from app.bus.messages import JointStateMsg, Stamp
 from app.bus.schemas import JsonCodec, RunStitch, StitchOutcome, StitchRefused
 from app.bus.session import EVENT, STATE, declare_publisher
 from app.dashboard.errors import DashboardError
-from app.dashboard.roles import ROLE_HEADER, Role
+from app.dashboard.roles import Role
 from app.dashboard.service import Dashboard
 from app.dashboard.stitch_preview import HOLD_S, PLAYBACK_S, StitchPlayback, stitch_flag
 from app.grasp import GraspProblem
 from app.services.grasp import stitch_outcome
 from app.services.harness import HeadlessSystem
 from app.sim.stitch_execution import execute_grasp
-from tests.dashboard.support import Inbox, new_panel, wait_until
+from tests.dashboard.support import Inbox, as_front_door, new_panel, wait_until
 from tests.dashboard.test_controls import _handlers
 from tests.dashboard.wsclient import RawClient
 from tests.services.referee import z_star
@@ -125,13 +125,13 @@ def test_the_button_sends_run_stitch_for_a_trainee_and_not_for_an_observer(
 ) -> None:
     _, dash = live
     before = set(dash.panels)
-    with RawClient(dash.port, headers={ROLE_HEADER: "observer"}) as observer:
+    with RawClient(dash.port, headers=as_front_door("observer")) as observer:
         panel = new_panel(dash, Role.OBSERVER, before)
         observer.gui_update(panel.inputs["run_stitch"]._impl.uuid, value=True)  # shown disabled; sent anyway
         wait_until(lambda: panel.refused >= 1, 5.0, "the observer's click refused")
         assert "observer may not" in panel.status.content
     before = set(dash.panels)
-    with RawClient(dash.port, headers={ROLE_HEADER: "trainee"}) as trainee:
+    with RawClient(dash.port, headers=as_front_door("trainee")) as trainee:
         panel = new_panel(dash, Role.TRAINEE, before)
         trainee.gui_update(panel.inputs["run_stitch"]._impl.uuid, value=True)
         wait_until(lambda: bool(run_stitch_inbox.messages()), 5.0, "run_stitch on the bus")

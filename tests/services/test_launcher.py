@@ -139,3 +139,42 @@ def test_the_children_read_the_launchers_settings_back_complex_fields_included(
     again = Settings()
     assert again.teleoperation_registration_xyzw == given.teleoperation_registration_xyzw
     assert again.frames == {"psm_measured_cp": "Cart"} and again.teleoperation_scale == 0.3
+
+
+def _env_printer(name: str, connect: str) -> list[str]:
+    # A stand-in service that prints the dashboard secret it was given (or "-"), then waits to be stopped.
+    code = "import os,sys,time; print(sys.argv[1], os.environ.get('NEEDLEGUIDE_DASHBOARD_SECRET', '-')); "
+    return [sys.executable, "-c", code + "sys.stdout.flush(); time.sleep(120)", name]
+
+
+def _printed(capfd: pytest.CaptureFixture[str], out: list[str], services: tuple[str, ...]) -> dict[str, str]:
+    """What the stand-in services printed so far (``out`` keeps what was read before): service -> secret."""
+    out.append(capfd.readouterr().out)
+    pairs = [line.split() for line in "".join(out).splitlines()]
+    return {p[0]: p[1] for p in pairs if len(p) == 2 and p[0] in services}
+
+
+def test_a_fresh_dashboard_secret_per_run_for_the_dashboard_and_the_front_door_only(
+    capfd: pytest.CaptureFixture[str],
+) -> None:
+    from app.services.launcher import UI_SERVICES
+
+    services = ("sim", "grasp", *UI_SERVICES)
+    runs = []
+    for _ in range(2):
+        endpoint = tcp_endpoint("127.0.0.1", free_tcp_port())
+        launcher = Launcher(Settings(), services=services, listen=endpoint, out=io.StringIO(), command=_env_printer)
+        out: list[str] = []
+        with launcher:
+            assert _wait(lambda: len(_printed(capfd, out, services)) == len(services))  # noqa: B023
+        runs.append((launcher.dashboard_secret, _printed(capfd, out, services)))
+    for secret, printed in runs:
+        assert secret is not None and len(secret) >= 43
+        assert printed == {"sim": "-", "grasp": "-", "dashboard": secret, "api": secret}
+    assert runs[0][0] != runs[1][0]  # a new run, a new secret
+    headless = Launcher(Settings(), services=("sim",), listen="tcp/127.0.0.1:1", out=io.StringIO())
+    assert headless.dashboard_secret is None  # no dashboard, no secret
+
+
+def test_up_never_runs_the_dashboard_insecure() -> None:
+    assert "--insecure-dev" not in service_command("dashboard", "tcp/127.0.0.1:7447")

@@ -1,4 +1,4 @@
-"""``/api/v1/gains``: read (any role), set (supervisor; a trainee too while unlocked), lock (supervisor).
+"""``/api/v1/gains``: read (any role) and set (``set_gains``: the supervisor only, :mod:`app.permissions`).
 
 A request is checked here as the guidance service would (:func:`app.control.validate_gains` at its rate
 and caps), so an unstable or over-cap set is refused with the reason at once; the guidance checks again
@@ -15,8 +15,8 @@ from fastapi import APIRouter, Depends
 
 from app.api.auth import Principal
 from app.api.deps import Ctx, ReadPrincipal, command
-from app.api.errors import Forbidden, ServiceUnavailable, Unprocessable
-from app.api.models import GainsIn, GainsLock, GainsOut
+from app.api.errors import ServiceUnavailable, Unprocessable
+from app.api.models import GainsIn, GainsOut
 from app.bus.schemas import Config, Gains
 from app.control.gains import ImpedanceGains
 from app.control.safety import SafetyLimits, validate_gains
@@ -40,7 +40,7 @@ def _number(config: Config, name: str) -> float | None:
     return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
 
 
-def _out(config: Config, locked: bool, *, confirmed: bool = True) -> GainsOut:
+def _out(config: Config, *, confirmed: bool = True) -> GainsOut:
     gains = ImpedanceGains(
         mass=np.array(_floats(config, "mass")),
         stiffness=np.array(_floats(config, "stiffness")),
@@ -55,7 +55,6 @@ def _out(config: Config, locked: bool, *, confirmed: bool = True) -> GainsOut:
         damping_ratio=gains.damping_ratio.tolist(),
         force_cap_N=_number(config, "force_cap_N"),
         torque_cap_Nm=_number(config, "torque_cap_Nm"),
-        locked=locked,
         gains_refused=refused if isinstance(refused, int) and not isinstance(refused, bool) else None,
         confirmed=confirmed,
     )
@@ -71,17 +70,13 @@ def _guidance(ctx: Ctx) -> Config:
 @router.get("")
 def get_gains(ctx: Ctx, _who: ReadPrincipal) -> GainsOut:
     config = _guidance(ctx)
-    out = _out(config, ctx.gains_locked)
+    out = _out(config)
     ctx.attempts.note_gains(out.mass, out.stiffness, out.damping)
     return out
 
 
 @router.put("")
-def set_gains(
-    body: GainsIn, ctx: Ctx, who: Annotated[Principal, Depends(command("supervisor", "trainee"))]
-) -> GainsOut:
-    if who.role == "trainee" and ctx.gains_locked:
-        raise Forbidden("the supervisor has locked the gains")
+def set_gains(body: GainsIn, ctx: Ctx, _who: Annotated[Principal, Depends(command("set_gains"))]) -> GainsOut:
     gains = ImpedanceGains(mass=np.array(body.mass), stiffness=np.array(body.stiffness), damping=np.array(body.damping))
     config = ctx.bus.config("guidance")
     force_cap = _number(config, "force_cap_N") if config else None
@@ -114,11 +109,5 @@ def set_gains(
             raise Unprocessable(f"the guidance refused the gains: {latest.values.get('last_gains_refusal')}")
         if all(np.allclose(_floats(latest, k), getattr(body, k)) for k in ("mass", "stiffness", "damping")):
             ctx.attempts.note_gains(body.mass, body.stiffness, body.damping)
-            return _out(latest, ctx.gains_locked)
-    return _out(latest, ctx.gains_locked, confirmed=False)
-
-
-@router.put("/lock")
-def lock_gains(body: GainsLock, ctx: Ctx, _who: Annotated[Principal, Depends(command("supervisor"))]) -> GainsLock:
-    ctx.gains_locked = body.locked
-    return GainsLock(locked=ctx.gains_locked)
+            return _out(latest)
+    return _out(latest, confirmed=False)

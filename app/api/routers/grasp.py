@@ -24,7 +24,7 @@ router = APIRouter(prefix="/grasp", tags=["grasp"])
 @router.post("/accept")
 def accept(
     ctx: Ctx,
-    who: Annotated[Principal, Depends(command("trainee", "supervisor"))],
+    who: Annotated[Principal, Depends(command("accept_grasp"))],
     wait_stitch: Annotated[bool, Query(description="also wait for the stitch outcome")] = False,
 ) -> AcceptResult:
     bus = ctx.bus

@@ -89,7 +89,7 @@ def sign_in_redirect(request: Request, ctx: ApiContext) -> Response | None:
     token = request.query_params.get("token")
     if token is None:
         return None
-    authenticate(request, ctx.tokens)  # 401 for a bad link, before any cookie is set
+    authenticate(request, ctx.tokens, query_allowed=True)  # 401 for a bad link, before any cookie is set
     rest = urlencode([(k, v) for k, v in request.query_params.multi_items() if k != "token"])
     response = RedirectResponse(request.url.path + (f"?{rest}" if rest else ""), status_code=303)
     response.set_cookie(COOKIE_NAME, token, httponly=True, samesite="strict", path="/")

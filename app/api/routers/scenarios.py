@@ -1,4 +1,4 @@
-"""``/api/v1/scenarios``: the presets (any role) and switching the scenario (supervisor)."""
+"""``/api/v1/scenarios``: the presets (any role) and switching the scenario (``set_scenario``: supervisor)."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def list_scenarios(ctx: Ctx, _who: ReadPrincipal) -> dict[str, Any]:
 
 @router.put("/current")
 def switch(
-    choice: ScenarioChoice, ctx: Ctx, _who: Annotated[Principal, Depends(command("supervisor"))]
+    choice: ScenarioChoice, ctx: Ctx, _who: Annotated[Principal, Depends(command("set_scenario"))]
 ) -> ScenarioSwitched:
     from app.models import list_scenarios as presets
 

@@ -68,7 +68,7 @@ def get_attempt(attempt_id: AttemptId, ctx: Ctx, _who: ReadPrincipal) -> Attempt
 
 @router.post("/attempts", status_code=201)
 def start_attempt(
-    body: AttemptStart, ctx: Ctx, who: Annotated[Principal, Depends(command("trainee", "supervisor"))]
+    body: AttemptStart, ctx: Ctx, who: Annotated[Principal, Depends(command("record_attempt"))]
 ) -> AttemptRecord:
     trainee = body.trainee or who.user
     if who.role == "trainee" and trainee != who.user:
@@ -81,7 +81,7 @@ def end_attempt(
     attempt_id: AttemptId,
     body: AttemptEnd,
     ctx: Ctx,
-    who: Annotated[Principal, Depends(command("trainee", "supervisor"))],
+    who: Annotated[Principal, Depends(command("record_attempt"))],
 ) -> AttemptRecord:
     attempt = get_attempt(attempt_id, ctx, who)
     if who.role == "trainee" and attempt.trainee != who.user:

@@ -26,7 +26,6 @@ def state(ctx: Ctx, _who: ReadPrincipal) -> dict[str, Any]:
     alive = bus.alive()
     return {
         "scenario": ctx.scenario,
-        "gains_locked": ctx.gains_locked,
         "optimum": _entry(bus.latest(bus.optimum), now),
         "guidance": _entry(bus.latest(bus.guidance), now),
         "grasp_taken": _entry(bus.latest(bus.taken), now),

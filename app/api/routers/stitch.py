@@ -77,7 +77,7 @@ def last_outcome(ctx: Ctx, _who: ReadPrincipal) -> dict[str, Any]:
 )
 def run_stitch(
     ctx: Ctx,
-    _who: Annotated[Principal, Depends(command("trainee", "supervisor"))],
+    _who: Annotated[Principal, Depends(command("run_stitch"))],
     body: Annotated[RunStitchIn | None, Body()] = None,
 ) -> RunStitchResult:
     bus = ctx.bus
