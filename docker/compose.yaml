@@ -51,6 +51,7 @@ services:
       NEEDLEGUIDE_SCENARIO: paper-exp1
       NEEDLEGUIDE_ZENOH_CONFIG: /secrets/dashboard.json5
       NEEDLEGUIDE_DASHBOARD_PORT: "8080"
+    env_file: [./secrets/dashboard.env]  # NEEDLEGUIDE_DASHBOARD_SECRET, the same in api (app/dashboard/gate.py)
     volumes: ["./secrets:/secrets:ro"]
     ports: ["127.0.0.1:8470:8470"]  # the front door's port: api runs in this container's network namespace
   api:
@@ -66,7 +67,8 @@ services:
       NEEDLEGUIDE_API_PORT: "8470"
       NEEDLEGUIDE_API_DATABASE_URL: sqlite:////records/needleguide.sqlite3
       NEEDLEGUIDE_API_RECORDINGS_DIR: /recordings
-    env_file: [./secrets/api.env]  # NEEDLEGUIDE_API_TOKENS (token -> role, user), NEEDLEGUIDE_API_ALLOWED_ORIGINS
+    # NEEDLEGUIDE_API_TOKENS (token -> role, user), NEEDLEGUIDE_API_ALLOWED_ORIGINS; the dashboard's secret
+    env_file: [./secrets/api.env, ./secrets/dashboard.env]
     volumes: ["./secrets:/secrets:ro", "records:/records", "recordings:/recordings:ro"]
 volumes:
   records: {}
