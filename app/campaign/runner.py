@@ -23,7 +23,7 @@ SHORT_RATE_HZ = 500.0  # CI: 3 periods = 6 ms, which a loaded CI machine holds m
 
 
 def _items(short: bool, budget_s: float, log_dir: Path) -> list[tuple[str, Callable[[], ItemResult]]]:
-    from app.campaign import faults, garbage, link, load
+    from app.campaign import faults, garbage, link, load, sidedoor
     from app.campaign.fuzz import fuzz_inputs
 
     fault_opts = RigOptions(state_rate_hz=SHORT_RATE_HZ) if short else RigOptions()
@@ -46,6 +46,7 @@ def _items(short: bool, budget_s: float, log_dir: Path) -> list[tuple[str, Calla
         ("fuzz", lambda: fuzz_inputs(examples=100 if short else 400)),
         ("api_fuzz", lambda: load.api_fuzz(max_examples=10 if short else 50, log_dir=logs("api_fuzz"))),
         ("garbage", lambda: garbage.garbage_during_grasp(log_dir=logs("garbage"))),
+        ("side_door", lambda: sidedoor.side_door(log_dir=logs("side_door"))),
         ("bus", lambda: load.bus_load(seconds=load_s)),
         ("viewers", lambda: load.viewers_load(hold_s=3.0 if short else 10.0, log_dir=logs("viewers"))),
         ("api_load", lambda: load.api_load(seconds=load_s, log_dir=logs("api_load"))),
@@ -53,8 +54,8 @@ def _items(short: bool, budget_s: float, log_dir: Path) -> list[tuple[str, Calla
     ]
 
 
-ITEMS = ("fault_1", "fault_2", "fault_3", "fault_4", "fault_5", "fault_6", "fuzz", "api_fuzz", "garbage", "bus",
-         "viewers", "api_load", "soak")  # fmt: skip
+ITEMS = ("fault_1", "fault_2", "fault_3", "fault_4", "fault_5", "fault_6", "fuzz", "api_fuzz", "garbage",
+         "side_door", "bus", "viewers", "api_load", "soak")  # fmt: skip
 
 
 def run_campaign(
