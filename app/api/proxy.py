@@ -192,9 +192,11 @@ class ViewProxy:
             raise self._slow() from exc
         except InvalidStatus as exc:
             self.stats.refused["dashboard"] += 1
-            raise BadGateway(
-                f"the 3D dashboard on {self.address} refused the websocket (HTTP {exc.response.status_code})"
-            ) from exc
+            status = exc.response.status_code
+            hint = (
+                "; the front door and the dashboard need the same NEEDLEGUIDE_DASHBOARD_SECRET" if status == 403 else ""
+            )
+            raise BadGateway(f"the 3D dashboard on {self.address} refused the websocket (HTTP {status}){hint}") from exc
         except (OSError, InvalidHandshake, InvalidURI) as exc:
             raise self._down(exc) from exc
 

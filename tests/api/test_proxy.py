@@ -186,6 +186,33 @@ def test_the_front_door_keeps_serving_while_views_are_open(door: FrontDoor, view
     wait_until(lambda: len(viewer.server.get_clients()) == 0, 10.0, "viser saw the browsers go")
 
 
+def test_the_dashboard_admits_no_one_but_the_front_door(door: FrontDoor, viewer: Viewer) -> None:
+    before, refused = set(viewer.roles), viewer.gate.refused
+    url = f"ws://127.0.0.1:{viewer.port}/?role=supervisor"
+    assert _handshake_status(url, origin="http://evil.example", headers={ROLE_HEADER: "supervisor"}) == 403
+    assert _handshake_status(url, origin=None, headers={SECRET_HEADER: "x" * 43}) == 403
+    assert httpx.get(f"http://127.0.0.1:{viewer.port}/", trust_env=False).status_code == 403
+    assert viewer.gate.refused == refused + 3 and set(viewer.roles) == before  # no client ever connected
+
+
+def test_a_front_door_without_the_dashboards_secret_is_told_so(
+    bus_endpoint: str, viewer: Viewer, tmp_path: Path
+) -> None:
+    settings = Settings(connect=bus_endpoint, dashboard_port=viewer.port, dashboard_secret=SecretStr("w" * 43))
+    with serve_front_door(settings, api_settings(tmp_path)) as wrong:
+        url = f"ws://127.0.0.1:{_port(wrong)}/view"
+        before = set(viewer.roles)
+        try:
+            with connect(url, origin=wrong.origin, additional_headers=_bearer(wrong, "supervisor")):  # type: ignore[arg-type]
+                raise AssertionError("the upgrade was accepted")
+        except InvalidStatus as exc:
+            assert exc.response.status_code == 502
+            assert b"NEEDLEGUIDE_DASHBOARD_SECRET" in (exc.response.body or b"")
+        with wrong.client("supervisor") as client:
+            assert client.get("/view/").status_code == 403  # the dashboard's refusal, passed through
+    assert set(viewer.roles) == before
+
+
 # ---------------------------------------------------------------------------------------------- the relay
 @dataclass
 class Echo:
