@@ -350,8 +350,10 @@ def _verdict(item: dict[str, Any]) -> str:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> None:
+    from app.campaign.extra import require_campaign_extra
     from app.campaign.runner import ITEMS, run_campaign
 
+    require_campaign_extra()  # a plain install: exit 2 naming the extra, before any item starts
     if not (math.isfinite(args.minutes) and args.minutes > 0):
         raise NeedleGuideError(f"--minutes must be a positive number, got {args.minutes}")
     unknown = sorted(set(args.only or ()) - set(ITEMS))

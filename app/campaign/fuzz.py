@@ -11,7 +11,7 @@ config); anything else is a crash, reported with its type. A decoded message mus
 frame), and a refused load must leave the registry's cached descriptions as they were (no partial state).
 
 Extends ``tests/bus/test_fuzz.py`` (random and corrupted bytes on a few codecs) to every codec and schema,
-structured mutations, and the loaders. Needs the ``dev`` extra (hypothesis).
+structured mutations, and the loaders. Needs the ``campaign`` extra (hypothesis; :mod:`app.campaign.extra`).
 """
 
 from __future__ import annotations

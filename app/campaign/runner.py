@@ -2,7 +2,9 @@
 
 ``short`` is what CI runs (``tests/campaign``: minutes); the long version is the default: the 15 s freeze,
 every link case, and the load and soak runs filling the rest of ``minutes``. Each item runs its own system,
-so a failure in one does not colour the next; an item that raises is reported with its error.
+so a failure in one does not colour the next; an item that raises is reported with its error (one that
+misses a package of the ``campaign`` extra, with the extra to install; the command line checks the extra
+before any item starts, :mod:`app.campaign.extra`).
 """
 
 from __future__ import annotations
@@ -58,6 +60,20 @@ ITEMS = ("fault_1", "fault_2", "fault_3", "fault_4", "fault_5", "fault_6", "fuzz
          "side_door", "bus", "viewers", "api_load", "soak")  # fmt: skip
 
 
+def _failed(name: str, exc: Exception) -> dict[str, Any]:
+    """The entry of an item that did not finish: a package of the campaign extra missing (named, with how
+    to install it), else what it raised, with the traceback."""
+    from app.campaign.extra import CAMPAIGN_PACKAGES, install_hint
+
+    missing = exc.name.partition(".")[0] if isinstance(exc, ModuleNotFoundError) and exc.name else None
+    if missing in CAMPAIGN_PACKAGES:
+        check, notes = "campaign_extra_installed", [install_hint([str(missing)])]
+    else:
+        check, notes = "raised", [f"{type(exc).__name__}: {exc}", traceback.format_exc()[-2000:]]
+    entry: dict[str, Any] = {"name": name, "passed": False, "failed_checks": [check], "checks": {check: False}}
+    return {**entry, "figures": {}, "notes": notes}
+
+
 def run_campaign(
     *, minutes: float, short: bool = False, only: Sequence[str] | None = None, log_dir: Path | None = None
 ) -> dict[str, Any]:
@@ -83,9 +99,7 @@ def run_campaign(
                 item = run()
             entry = item.as_dict()
         except Exception as exc:  # one broken item must not lose the others' figures
-            notes = [f"{type(exc).__name__}: {exc}", traceback.format_exc()[-2000:]]
-            entry = {"name": name, "passed": False, "failed_checks": ["raised"], "checks": {"raised": False}}
-            entry.update(figures={}, notes=notes)
+            entry = _failed(name, exc)
         entry["seconds"] = round(time.monotonic() - t0, 1)
         verdict = "passed" if entry["passed"] else f"FAILED {entry['failed_checks']}"
         print(f"[campaign] {name}: {verdict} ({entry['seconds']} s)", file=sys.stderr, flush=True)
