@@ -40,11 +40,12 @@ def test_commands_are_rate_limited_per_token(bus_endpoint: str, tmp_path: Path) 
         d.client("supervisor") as supervisor,
         d.client("trainee") as trainee,
     ):
-        codes = [supervisor.post("/api/v1/sessions/attempts", json={}).status_code for _ in range(30)]
+        # A command that is cheap after the checks: with no grasp service on this bus, an accept is a 503 at once.
+        codes = [supervisor.post("/api/v1/grasp/accept").status_code for _ in range(30)]
         # Another token has its own bucket; reads are not commands.
         other = trainee.post("/api/v1/sessions/attempts", json={}).status_code
         read = supervisor.get("/api/v1/state").status_code
-    assert codes[:20] == [201] * 20, codes  # the burst (30 requests take far less than the 1 s a refill takes)
+    assert codes[:20] == [503] * 20, codes  # the burst (30 requests take far less than the 1 s a refill takes)
     assert 429 in codes[20:]
     assert other == 201 and read == 200
 
