@@ -1,4 +1,4 @@
-"""Debian's headless Chromium driven by Playwright (``/usr/bin/chromium``; ``.ci/run`` installs it, no download).
+"""Debian's headless Chromium driven by Playwright (``/usr/bin/chromium``; ``scripts/test`` installs it, no download).
 
 Screenshots of every view go to ``$NEEDLEGUIDE_ARTIFACTS/browser`` (default ``artifacts/browser``), kept
 after the run so a person can look at them.
@@ -36,7 +36,7 @@ def artifacts_dir() -> Path:
 def chromium() -> Iterator[Any]:
     """One headless Chromium for the session; each test opens its own context (cookies, storage)."""
     if not CHROMIUM.exists():
-        pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium package (.ci/run does)", pytrace=False)
+        pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium package (scripts/test does)", pytrace=False)
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
