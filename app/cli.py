@@ -260,7 +260,7 @@ def _cmd_service(args: argparse.Namespace) -> None:
 
 
 def _cmd_up(args: argparse.Namespace) -> None:
-    from app.services.launcher import Launcher, plan_front_door, services_for
+    from app.services.launcher import Launcher, plan_front_door, prepare_kernels, services_for
 
     settings = _settings(args)
     services = services_for(settings, headless=args.headless)
@@ -277,6 +277,10 @@ def _cmd_up(args: argparse.Namespace) -> None:
             name = "_".join(map(str, err["loc"])).upper()
             raise NeedleGuideError(f"setting NEEDLEGUIDE_API_{name}: {err['msg']}") from exc
     extra_env = plan.env if plan is not None else {}
+    try:
+        prepare_kernels()
+    except KeyboardInterrupt:  # Ctrl-C while compiling: nothing was started yet
+        raise SystemExit(130) from None
     launcher = Launcher(settings, services=services, listen=args.listen, router=args.router, extra_env=extra_env)
     launcher.handle_signals()
     launcher.start()
@@ -316,6 +320,18 @@ def _cmd_replay(args: argparse.Namespace) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:
+    if args.what == "first-start":
+        from app.services.first_start import measure_first_start
+
+        payload = measure_first_start(cold=args.cold)
+        _emit(
+            payload,
+            args.json,
+            lambda p: "\n".join(
+                [*p["launcher_output"], f"first optimum on the state API {p['seconds_to_first_optimum']} s after up"]
+            ),
+        )
+        return
     if args.what == "bus":
         from app.services.bench import run_bus_benchmark
 
@@ -440,12 +456,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(scenario=None)
 
     p = add("bench", _cmd_bench, "performance figures, all measured in this run")
-    p.add_argument("what", nargs="?", choices=["optimiser", "bus"], default="optimiser")
+    p.add_argument("what", nargs="?", choices=["optimiser", "bus", "first-start"], default="optimiser")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for tests)")
     p.add_argument("--duration", type=float, default=10.0, help="bus: seconds recorded")
     p.add_argument("--stale-periods", type=int, default=3, help="bus: the guidance watchdog's limit [periods]")
     p.add_argument("--no-ui", action="store_true", help="bus: without the dashboard and the API")
     p.add_argument("--viewers", type=int, default=1, help="bus: websocket viewers connected to the dashboard")
+    p.add_argument(
+        "--cold", action="store_true", help="first-start: delete numba's kernel cache first (a fresh checkout)"
+    )
     p = add("campaign", _cmd_campaign, "faults, bad input, load and soak against the running system, with figures")
     p.add_argument("--minutes", type=float, default=30.0, help="wall-clock budget; the soak gets what is left")
     p.add_argument("--short", action="store_true", help="the CI version of every item (minutes, not hours)")

@@ -9,8 +9,37 @@ guidance law (:mod:`app.kinematics.mtm`, :mod:`app.control.impedance`, :mod:`app
 
 from __future__ import annotations
 
+import os
 import sys
 import time
+from pathlib import Path
+
+# The modules holding ``cache=True`` kernels, relative to the ``app`` package.
+KERNEL_SOURCES: tuple[str, ...] = ("grasp/kernel.py", "kinematics/mtm.py", "control/impedance.py", "control/safety.py")
+
+
+def _index_files(source: Path) -> list[Path]:
+    """numba's cache index files of this Python for the kernels of ``source`` (``<stem>.<kernel>-<line>.pyXY.nbi``)."""
+    tag = f"py{sys.version_info.major}{sys.version_info.minor}"
+    pattern = f"{source.stem}.*.{tag}.nbi"
+    if cache_dir := os.environ.get("NUMBA_CACHE_DIR"):
+        return list(Path(cache_dir).rglob(pattern))
+    return list((source.parent / "__pycache__").glob(pattern))
+
+
+def kernels_cached() -> bool:
+    """Whether numba's disk cache holds this Python's build of every kernel module, newer than its source.
+
+    A cheap look at the files, importing nothing: numba itself decides at load time, and recompiles a kernel
+    whose source changed since its cache was written.
+    """
+    package = Path(__file__).resolve().parent
+    for relative in KERNEL_SOURCES:
+        source = package / relative
+        indices = _index_files(source)
+        if not indices or max(p.stat().st_mtime for p in indices) < source.stat().st_mtime:
+            return False
+    return True
 
 
 def precompile() -> dict[str, float]:

@@ -78,6 +78,12 @@ MIN_RATE_HZ, MAX_RATE_HZ = 10.0, 240.0  # below 30 only for slow browsers (softw
 CONFIG_TIMEOUT_S = 3.0  # a service's answer to a settings change from the panel [s]
 GUIDANCE_SILENT_S = 0.5  # no guidance state for this long: the panel says so and no force is drawn
 HEATMAP_PERIOD_S = 0.2  # the 2-D map is re-encoded as an image at most 5 times a second
+# Shown until the optimiser's first optimum arrives (it loads its compiled kernels and solves the scenario first).
+WAITING_FOR_OPTIMUM = (
+    "**Waiting for the optimiser:** the best grasp appears on the needle once it has solved the scenario "
+    "(seconds after the start)"
+)
+WAITING_FOR_COSTMAP = "waiting for the optimiser's cost map"
 _COMMANDS = ("accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "run_stitch", "scenario")
 
 
@@ -192,8 +198,8 @@ class Dashboard:
             np.zeros((8, 8, 3), np.uint8),
             label="Cost map: n across, alpha up (ring z*, squares alternatives, magenta the descent, cross you)",
         )
-        self.legend = self.server.gui.add_markdown("waiting for the cost map")
-        self.grasp_status = self.server.gui.add_markdown("")
+        self.legend = self.server.gui.add_markdown(WAITING_FOR_COSTMAP)
+        self.grasp_status = self.server.gui.add_markdown(WAITING_FOR_OPTIMUM)
         self.guidance_status = self.server.gui.add_markdown(guidance_text(None))  # on, off, or why not
         self.stitch_status = self.server.gui.add_markdown("")  # the "Run stitch" preview: playing, then its flag
         self.playback: StitchPlayback | None = None
@@ -362,6 +368,8 @@ class Dashboard:
         if optimum is not None:
             self.painter.update_optimum(optimum, problem)
             self.plots.show_optimum(optimum.history)
+            if self.grasp_status.content == WAITING_FOR_OPTIMUM:
+                self.grasp_status.content = ""
         costmap = self._fresh(self.costmap)
         if costmap is not None:
             self.painter.update_costmap(costmap, problem)

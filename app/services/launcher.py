@@ -28,6 +28,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TextIO
 
+from app.errors import NeedleGuideError
 from app.services.settings import DEFAULT_ROUTER, Settings
 
 if TYPE_CHECKING:
@@ -37,9 +38,11 @@ __all__ = [
     "HEADLESS_SERVICES",
     "UI_SERVICES",
     "FrontDoorPlan",
+    "KernelsFailed",
     "Launcher",
     "ManagedService",
     "plan_front_door",
+    "prepare_kernels",
     "service_command",
     "services_for",
 ]
@@ -81,6 +84,37 @@ MIN_BACKOFF_S = 0.5
 MAX_BACKOFF_S = 5.0
 STABLE_AFTER_S = 10.0  # a service that ran this long has its back-off reset
 STOP_TIMEOUT_S = 3.0
+
+
+COMPILING_MESSAGE = "compiling kernels, first start only: about a minute"
+
+
+class KernelsFailed(NeedleGuideError):
+    """``python -m app.precompile`` failed: no service could run its kernels either."""
+
+
+def prepare_kernels(out: TextIO | None = None) -> float:
+    """Compile the numba kernels before any service starts, unless numba's cache already holds them; seconds taken.
+
+    Otherwise every service of a fresh checkout compiles the same kernels at its first solve, all at once, and
+    nothing says why the first optimum takes a minute. In a child process, so the launcher does not carry numba
+    and Pinocchio for its whole life. With the cache up to date each service loads its kernels itself.
+    """
+    from app.precompile import kernels_cached
+
+    out = out or sys.stdout
+    if kernels_cached():
+        print("[needleguide] kernels: compiled, in numba's cache", file=out, flush=True)
+        return 0.0
+    print(f"[needleguide] {COMPILING_MESSAGE}", file=out, flush=True)
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "app.precompile"], capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        tail = " | ".join(done.stderr.strip().splitlines()[-3:])
+        raise KernelsFailed(f"compiling the kernels failed (python -m app.precompile, code {done.returncode}): {tail}")
+    took = time.monotonic() - start
+    print(f"[needleguide] kernels ready in {took:.0f} s", file=out, flush=True)
+    return took
 
 
 def service_command(name: str, connect: str) -> list[str]:

@@ -60,12 +60,15 @@ def test_up_starts_everything_and_prints_the_front_door_and_sign_in_links(tmp_pa
         links: dict[str, str] = {}
         started: set[str] = set()
         front_door: str | None = None
+        kernels_before_services = False
         assert proc.stdout is not None
         deadline = time.monotonic() + START_TIMEOUT_S
         while len(links) < 3 and time.monotonic() < deadline:
             line = proc.stdout.readline()
             if not line:
                 break
+            if re.search(r"\] (kernels ready in \d+ s|kernels: compiled, in numba's cache)$", line.rstrip()):
+                kernels_before_services = not started  # compiled or found before any service was started
             if match := re.search(r"started (\w+) \(pid \d+\)", line):
                 started.add(match.group(1))
             if match := re.search(r"front door: (http://\S+)", line):
@@ -73,6 +76,7 @@ def test_up_starts_everything_and_prints_the_front_door_and_sign_in_links(tmp_pa
             if match := re.search(r"sign in as (\w+): (http://127\.0\.0\.1:\d+/\?token=\S+)", line):
                 links[match.group(1)] = match.group(2)
         assert started == set(HEADLESS_SERVICES + UI_SERVICES)  # sim, optimiser, guidance, grasp, dashboard, api
+        assert kernels_before_services
         assert front_door == f"http://127.0.0.1:{port}/"
         assert set(links) == {"trainee", "supervisor", "observer"}
         assert all(link.startswith(front_door + "?token=") for link in links.values())
