@@ -125,6 +125,20 @@ def test_no_token_no_page(context: Any, system: RunningSystem) -> None:
     screenshot(page, "no-token")
 
 
+def test_the_sign_in_page_explains_the_links_and_takes_a_pasted_token(context: Any, system: RunningSystem) -> None:
+    page = context.new_page()
+    response = page.goto(system.url + "/")
+    assert response is not None and response.status == 401
+    page.get_by_role("heading", name="Sign in").wait_for()
+    assert "sign in as trainee" in page.inner_text("body")  # what the links printed by needleguide up look like
+    screenshot(page, "sign-in")
+    page.get_by_label("Token").fill(system.tokens["observer"])
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_text("Signed in as").wait_for()
+    assert page.url.rstrip("/") == system.url  # the pasted token left the address, as the link's does
+    assert "(observer)" in page.inner_text("header")
+
+
 def test_trainee_view_loads_through_the_front_door_with_the_needle_and_the_cost_map(
     context: Any, system: RunningSystem
 ) -> None:

@@ -1,8 +1,10 @@
 """The pages of ``web/``: the landing page (views per role) and the session history, token-protected.
 
 ``/?token=...`` (the sign-in link) sets an HttpOnly, SameSite=Strict cookie and redirects to the same page
-without the token, so it leaves the address bar and the history. Pages are filled on the server with every
-value HTML-escaped; they run no script.
+without the token, so it leaves the address bar and the history. A browser without a valid token gets the
+sign-in page instead (status 401: what the links are, and a form that sends a pasted token the way the link
+does); a client that does not ask for HTML gets the JSON 401 of every other endpoint. Pages are filled on the
+server with every value HTML-escaped; they run no script.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Resp
 from app.api.auth import COOKIE_NAME, Principal, authenticate
 from app.api.context import ApiContext
 from app.api.deps import Ctx, context
+from app.api.errors import Unauthorized
 from app.api.proxy import VIEW_PREFIX
 from app.api.records import AttemptRecord
 
@@ -96,26 +99,76 @@ def sign_in_redirect(request: Request, ctx: ApiContext) -> Response | None:
     return response
 
 
+def _wants_html(request: Request) -> bool:
+    """A browser navigating (its Accept names text/html), not an API client (``*/*`` or application/json)."""
+    return "text/html" in request.headers.get("accept", "").lower()
+
+
+def sign_in_page(request: Request, ctx: ApiContext, problem: str | None) -> HTMLResponse:
+    """The sign-in page (401): what the sign-in links are and where to paste a token; ``problem`` said on top."""
+    said = f'<p class="problem">{html.escape(problem)}</p>' if problem else ""
+    body = _template(ctx, "signin.html").substitute(
+        problem=said, action=html.escape(request.url.path), base=html.escape(str(request.base_url))
+    )
+    return HTMLResponse(body, status_code=401, headers={"WWW-Authenticate": "Bearer"})
+
+
+def _visitor(request: Request, ctx: ApiContext) -> Principal | Response:
+    """Who is at a page, or what to answer instead: the sign-in link's redirect, or the sign-in page for a browser
+    without a valid token (a client that does not ask for HTML gets the :class:`Unauthorized` JSON)."""
+    try:
+        if (redirect := sign_in_redirect(request, ctx)) is not None:
+            return redirect
+        return _page_principal(request)
+    except Unauthorized as exc:
+        if not _wants_html(request):
+            raise
+        sent = "token" in request.query_params or COOKIE_NAME in request.cookies or "authorization" in request.headers
+        problem = (
+            f"{exc.message}: each start of needleguide up makes new tokens; use a link or token from the latest one."
+            if sent
+            else None
+        )
+        return sign_in_page(request, ctx, problem)
+
+
+def _optimiser_status(ctx: ApiContext) -> str:
+    """One line on the optimiser: what the landing page is waiting for, or the best grasp it found."""
+    latest = ctx.bus.latest(ctx.bus.optimum)
+    if latest is None:
+        return "Waiting for the optimiser's first optimum: it solves the scenario seconds after the start."
+    optimum = latest.message
+    if optimum.z_star is None:
+        return "The optimiser found no feasible grasp for this scenario."
+    n, alpha = optimum.z_star
+    where = "n: 0 at the tail, 1 at the tip; alpha: the angle about the needle [rad]"
+    return f"Best grasp found: z* = [{n:.3f}, {alpha:.3f}] ({where})."
+
+
 @router.get("/", response_class=HTMLResponse)
 def landing(request: Request, ctx: Ctx) -> Response:
-    if (redirect := sign_in_redirect(request, ctx)) is not None:
-        return redirect
-    who = _page_principal(request)
+    who = _visitor(request, ctx)
+    if isinstance(who, Response):
+        return who
     views = "\n".join(
         f'<li><a href="{html.escape(href)}">{html.escape(title)}</a> — {html.escape(text)}</li>'
         for title, href, text in VIEWS[who.role]
     )
     body = _template(ctx, "index.html").substitute(
-        user=html.escape(who.user), role=html.escape(who.role), views=views, scenario=html.escape(ctx.scenario)
+        user=html.escape(who.user),
+        role=html.escape(who.role),
+        views=views,
+        scenario=html.escape(ctx.scenario),
+        optimiser=html.escape(_optimiser_status(ctx)),
     )
     return HTMLResponse(body)
 
 
 @router.get("/sessions", response_class=HTMLResponse)
 def session_history(request: Request, ctx: Ctx) -> Response:
-    if (redirect := sign_in_redirect(request, ctx)) is not None:
-        return redirect
-    who = _page_principal(request)
+    who = _visitor(request, ctx)
+    if isinstance(who, Response):
+        return who
     trainee = who.user if who.role == "trainee" else None
     records = ctx.db.attempts(trainee=trainee, limit=500)
     head = "".join(f"<th>{html.escape(title)}</th>" for _, title in _COLUMNS)
@@ -143,4 +196,4 @@ def openapi(request: Request, _who: Annotated[Principal, Depends(_page_principal
     return JSONResponse(request.app.openapi())
 
 
-__all__ = ["router", "sign_in_redirect"]
+__all__ = ["router", "sign_in_page", "sign_in_redirect"]
