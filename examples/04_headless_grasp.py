@@ -1,7 +1,7 @@
 """Drive a whole guided grasp over the bus with nothing but zenoh and the documented JSON payloads.
 
 Start the system first (``needleguide up --headless``), then run
-``python examples/01_headless_grasp.py --connect tcp/127.0.0.1:7447``. It waits for the optimiser's z*,
+``python examples/04_headless_grasp.py --connect tcp/127.0.0.1:7447``. It waits for the optimiser's z*,
 switches guidance on, sends the simulated surgeon's hand towards a grasp of its own choosing, watches
 the guidance pull it towards z*, closes the jaws (``accept_grasp``) once the hand has settled, and
 prints the grasp taken and the stitch outcome as one JSON object. See docs/bus.md for every key.

@@ -14,7 +14,7 @@ from app.grasp.manifold import GraspManifold
 from app.grasp.stitch import Stitch
 from app.kinematics.psm import PsmKinematics
 from app.kinematics.se3 import Array, make_transform, matrix_from_rpy
-from app.models.descriptions import PoseDescription, PsmDescription, ScenarioDescription
+from app.models.descriptions import NeedleDescription, PoseDescription, PsmDescription, ScenarioDescription
 from app.models.registry import load_needle, load_psm, load_scenario, robots_dir
 
 __all__ = ["GraspProblem", "joint_limits", "pose_matrix"]
@@ -54,12 +54,18 @@ class GraspProblem:
 
     @classmethod
     def from_scenario(
-        cls, scenario: ScenarioDescription, *, samples: int | None = None, base_dir: Path | None = None
+        cls,
+        scenario: ScenarioDescription,
+        *,
+        samples: int | None = None,
+        base_dir: Path | None = None,
+        needle: NeedleDescription | None = None,
     ) -> GraspProblem:
+        """The problem of ``scenario``; ``needle`` replaces its named preset (a needle of one's own)."""
         psm = load_psm(scenario.robot)
         kin = PsmKinematics.from_description(psm)
         limits = joint_limits(psm, scenario.limit_profile)
-        needle = load_needle(scenario.needle)
+        needle = needle or load_needle(scenario.needle)
         manifold = GraspManifold.from_description(needle, scenario.grasp_box)
         stitch = Stitch.from_description(
             scenario.stitch,

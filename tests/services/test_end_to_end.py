@@ -1,4 +1,4 @@
-"""A full guided grasp over the bus, driven by the documented example client (examples/01).
+"""A full guided grasp over the bus, driven by the documented example client (examples/04).
 
 The whole headless system runs as real processes (router, sim, optimiser, guidance, grasp); the client
 uses nothing but zenoh and the JSON payloads of docs/bus.md. Every step is observed on the bus: the
