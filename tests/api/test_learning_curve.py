@@ -55,6 +55,7 @@ def test_trainee_sees_own_curve_only_and_the_page_links_it(door: FrontDoor) -> N
         other = trainee.get("/api/v1/sessions/learning-curve.png", params={"trainee": "someone-else"})
         everyone = supervisor.get("/api/v1/sessions/learning-curve.png")
         nobody = anonymous.get("/api/v1/sessions/learning-curve.png")
+        assert trainee.post("/api/v1/sessions/attempts", json={}).status_code == 201  # the page plots only data
         page = trainee.get("/sessions")
     assert own.status_code == 200 and own.headers["content-type"] == "image/png"
     assert own.content.startswith(b"\x89PNG")

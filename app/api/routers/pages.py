@@ -84,6 +84,75 @@ def _cell(record: AttemptRecord, name: str) -> str:
     return html.escape(str(value))
 
 
+def _stitch_clear(record: AttemptRecord) -> bool:
+    """The stitch from this grasp went through without touching a joint limit: no re-grasp needed."""
+    return record.stitch_success is True and record.joint_limit_hit is False
+
+
+def _seconds(value: float | None) -> str:
+    return "" if value is None else f"{value:.1f}"
+
+
+def progress_rows(records: list[AttemptRecord]) -> list[tuple[str, int, int, int, str, str, str]]:
+    """Per trainee (most attempts first): attempts, grasped, stitches with no re-grasp, and the time to grasp
+    [s] of the first grasp, the latest and the best."""
+    by_trainee: dict[str, list[AttemptRecord]] = {}
+    for record in sorted(records, key=lambda r: r.started_at):
+        by_trainee.setdefault(record.trainee, []).append(record)
+    rows = []
+    for trainee, own in sorted(by_trainee.items(), key=lambda item: (-len(item[1]), item[0])):
+        times = [r.time_to_grasp_s for r in own if r.time_to_grasp_s is not None]
+        rows.append(
+            (
+                trainee,
+                len(own),
+                sum(r.grasped_at is not None for r in own),
+                sum(_stitch_clear(r) for r in own),
+                _seconds(times[0] if times else None),
+                _seconds(times[-1] if times else None),
+                _seconds(min(times) if times else None),
+            )
+        )
+    return rows
+
+
+_PROGRESS_HEAD = (
+    "trainee",
+    "attempts",
+    "grasped",
+    "stitches with no re-grasp",
+    "first time to grasp [s]",
+    "latest [s]",
+    "best [s]",
+)
+
+
+def _progress(records: list[AttemptRecord], *, own: bool) -> str:
+    """The progress table on top of the history page (the trainee's own row, or one row per trainee)."""
+    if not records:
+        return '<p class="empty">No attempts yet: they appear here after the first grasp in the 3D view.</p>'
+    head = "".join(f"<th>{html.escape(title)}</th>" for title in _PROGRESS_HEAD)
+    body = "\n".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(value))}</td>" for value in row) + "</tr>"
+        for row in progress_rows(records)
+    )
+    title = "Your progress" if own else "Progress per trainee"
+    table = f'<table class="progress">\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>'
+    return f"<h2>{title}</h2>\n{table}"
+
+
+def _curve(records: list[AttemptRecord], src: str) -> str:
+    """The learning curve's figure, only once there is something to plot."""
+    if not records:
+        return ""
+    alt = "Learning curve: time to grasp, cost ratio and residual per attempt"
+    caption = "Learning curve: each attempt in order, per trainee."
+    return (
+        f'<figure><img src="{html.escape(src)}" alt="{alt}" width="900" height="700">'
+        f"<figcaption>{caption}</figcaption></figure>"
+    )
+
+
 def sign_in_redirect(request: Request, ctx: ApiContext) -> Response | None:
     """A redirect that stores the sign-in link's token in a cookie, or None if there is none to store.
 
@@ -173,14 +242,15 @@ def session_history(request: Request, ctx: Ctx) -> Response:
     records = ctx.db.attempts(trainee=trainee, limit=500)
     head = "".join(f"<th>{html.escape(title)}</th>" for _, title in _COLUMNS)
     rows = "\n".join("<tr>" + "".join(f"<td>{_cell(r, name)}</td>" for name, _ in _COLUMNS) + "</tr>" for r in records)
-    only = f"?trainee={html.escape(trainee)}" if trainee else ""
+    only = f"?trainee={trainee}" if trainee else ""
     body = _template(ctx, "sessions.html").substitute(
         user=html.escape(who.user),
         role=html.escape(who.role),
+        progress=_progress(records, own=trainee is not None),
         head=head,
         rows=rows,
-        csv="/api/v1/sessions/export.csv" + only,
-        curve="/api/v1/sessions/learning-curve.png" + only,
+        csv=html.escape("/api/v1/sessions/export.csv" + only),
+        curve=_curve(records, "/api/v1/sessions/learning-curve.png" + only),
         count=len(records),
     )
     return HTMLResponse(body)
