@@ -32,6 +32,10 @@ START_TIMEOUT_S = 180.0  # seven processes importing numpy, Pinocchio and numba 
 PAGE_TIMEOUT_MS = 300_000  # software WebGL at load 10: the first frames took 30-42 s, on the slow CI kind > 120 s
 VISER_LOADER_EVAL = "uncaught: Evaluating a string as JavaScript violates the following Content Security Policy"
 STITCH_PLAYED = re.compile(r"Run stitch from z = .*\(played\): (clear: min margin|joint-limit|near-singular)")
+README_VIEWPORT = {"width": 1400, "height": 860}
+# viser's notices (Mantine notifications: "Software WebGL rendering detected" on a machine without a GPU)
+# cover a corner of the scene; the picture is of the scene.
+REMOVE_NOTICES = "() => document.querySelectorAll('[class*=\"Notification-root\"]').forEach(n => n.remove())"
 MAX_ACCEPTS = 3  # the grasp service refuses a tool outside the capture tolerance; settle and try again
 
 
@@ -88,8 +92,11 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningSystem]:
         bus.stop()
 
 
-def _open_view(context: Any, system: RunningSystem, role: str) -> Any:
-    """Sign in with ``role``'s link, follow the landing page's link to the 3D view, wait until it is live."""
+def _open_view(context: Any, system: RunningSystem, role: str, *, dpr: float = 0.25) -> Any:
+    """Sign in with ``role``'s link, follow the landing page's link to the 3D view, wait until it is live.
+
+    ``dpr``: the pixel density viser renders at; software WebGL on a 2-core machine: a quarter keeps the page
+    lighter (a viser option)."""
     page = context.new_page()
     page.set_default_timeout(PAGE_TIMEOUT_MS)
     problems: list[str] = []  # what the page itself reports: uncaught errors, console errors (CSP refusals)
@@ -101,8 +108,7 @@ def _open_view(context: Any, system: RunningSystem, role: str) -> Any:
     screenshot(page, f"landing-{role}")
     link = page.get_by_role("link", name="3D guidance view")
     assert link.get_attribute("href") == "/view/"
-    # Software WebGL on a 2-core machine: a quarter of the pixel density keeps the page lighter (a viser option).
-    page.goto(f"{system.url}/view/?fixedDpr=0.25")
+    page.goto(f"{system.url}/view/?fixedDpr={dpr:g}")
     try:
         page.get_by_text(f"Role: {role}").wait_for()
     except Exception:
@@ -208,6 +214,11 @@ def test_a_grasp_accepted_through_the_page_is_recorded_in_the_database(context: 
     assert (record["z_n"], record["z_alpha_rad"]) == pytest.approx(taken.z)
     assert record["cost_ratio"] == pytest.approx(taken.H / optimum.H, rel=1e-6)
     screenshot(page, "view-trainee-accepted")
+    # The trainee's history page: their own progress first, then the learning curve of the attempt.
+    page.goto(system.url + "/sessions")
+    page.get_by_role("heading", name="Your progress").wait_for()
+    assert page.get_by_role("img", name=re.compile("Learning curve")).count() == 1
+    screenshot(page, "sessions-trainee")
 
 
 def test_an_observer_page_cannot_change_a_gain(context: Any, system: RunningSystem) -> None:
@@ -227,6 +238,22 @@ def test_an_observer_page_cannot_change_a_gain(context: Any, system: RunningSyst
     page.get_by_text("Refused: a observer may not change").first.wait_for()
     assert get_config(system.bus.session, system.bus.keys.app, "guidance").values["stiffness"] == before
     screenshot(page, "view-observer-refused")
+
+
+def test_the_3d_view_at_full_resolution_for_the_readme(chromium: Any, system: RunningSystem) -> None:
+    """The observer's view (the scene without gizmos) at the README's size: docs/img/ takes it (scripts/screenshots)."""
+    context = chromium.new_context(viewport=README_VIEWPORT)
+    try:
+        page = _open_view(context, system, "observer", dpr=1.0)
+        page.get_by_text("Role: observer").wait_for()
+        page.evaluate(REMOVE_NOTICES)
+        for _ in range(3):
+            page.evaluate("() => new Promise(done => requestAnimationFrame(() => done(true)))")
+        path = artifacts_dir() / "readme-3d-view.png"
+        page.screenshot(path=str(path), timeout=PAGE_TIMEOUT_MS)
+        assert path.stat().st_size > 50_000  # a drawn scene, not an empty canvas
+    finally:
+        context.close()
 
 
 def test_a_supervisor_sets_the_force_cap_and_the_motion_scale_from_the_page(
