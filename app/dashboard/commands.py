@@ -95,7 +95,8 @@ class CommandHandlers:
             d = derived(gains)
             return Outcome(
                 True,
-                "gains sent: omega_n {:.1f} / {:.1f} rad/s, zeta {:.2f} / {:.2f} (trans / rot)".format(
+                "gains sent: the pull settles at {:.1f} / {:.1f} rad/s (omega_n), damping ratio {:.2f} / {:.2f} "
+                "(zeta), moving / turning".format(
                     d.natural_frequency_rad_s["trans"],
                     d.natural_frequency_rad_s["rot"],
                     d.damping_ratio["trans"],
@@ -131,7 +132,7 @@ class CommandHandlers:
             self.publish("run_stitch", RunStitch(stamp=time.time(), request_id=request_id))
             with self._lock:
                 self.last_stitch_request = request_id
-            return Outcome(True, "stitch requested: the grasp service plays it from z*, the scene shows it")
+            return Outcome(True, "stitch requested: the grasp service plays it from the best grasp, the scene shows it")
 
         return self._run(role, "run_stitch", body)
 

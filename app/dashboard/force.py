@@ -72,6 +72,7 @@ def guidance_text(state: GuidanceState | None) -> str:
         return "**Guidance off**"
     force = float(np.linalg.norm(np.asarray(state.wrench[:3], dtype=float)))
     if state.distance_m is None:
-        return "**Guidance on:** no target (waiting for an optimum)"
+        return "**Guidance on:** no target yet (waiting for the optimiser's best grasp)"
     capped = " (capped)" if state.status == "capped" else ""
-    return f"**Guidance on:** {force:.1f} N{capped}, {state.distance_m * 1e3:.0f} mm from z*"
+    distance_mm = state.distance_m * 1e3
+    return f"**Guidance on:** pulling your hand with {force:.1f} N{capped}, {distance_mm:.0f} mm from the best grasp"

@@ -27,11 +27,18 @@ __all__ = ["ClientPanel"]
 _BUTTONS = frozenset({"accept", "reset", "apply_gains", "apply_settings", "let_go", "run_stitch"})
 _SETTING = "setting:"  # prefix of the system settings' input names (app.dashboard.settings_form.SETTINGS)
 _DRIVE_HELP = (
-    "Drag the **gizmo at the tool**: it is your hand on the simulated master (eq. 18 maps it to the MTM), so "
-    "with guidance on you feel, and see, the pull towards z*: the tool settles between your gizmo and the "
-    "optimum. Keys (also in the command palette, Ctrl/Cmd+K): **J/L** x, **I/K** y, **U/O** z of the tool, 1 mm "
-    "each. The smaller gizmo at the needle moves the needle; the optimum and the cost map follow."
+    "Drag the **gizmo at the tool**: it is your hand on the master, so with guidance on you feel, and see, the "
+    "pull towards the best grasp: the tool settles between your gizmo and the best grasp. Keys (also in the "
+    "command palette, Ctrl/Cmd+K): **J/L** x, **I/K** y, **U/O** z of the tool, 1 mm each. The smaller gizmo at "
+    "the needle moves the needle; the best grasp and the cost map follow."
 )
+_DRIVE_DETAILS = (
+    "The master-to-tool mapping of the paper's eq. 18 takes the hand's motion to the robot, scaled; the best "
+    "grasp is z* = [n, alpha], and the pull is the Cartesian impedance of eqs. 20-21 towards it."
+)
+# The gains in plain words, each with the paper's symbol in its tooltip (eqs. 20-22).
+_PLAIN = {"mass": "Hand inertia", "stiffness": "Pull strength", "damping": "Damping"}
+_GROUP = {"trans": "moving", "rot": "turning"}
 _SYMBOL = {"mass": "M", "stiffness": "K_p", "damping": "K_d"}
 
 
@@ -73,18 +80,22 @@ class ClientPanel:
                 gui.add_button(
                     "Run stitch",
                     disabled="run_stitch" not in allowed,
-                    hint="Play the post-grasp stitch from z*: flags joint-limit contact and near-singular speeds",
+                    hint="Play the stitch from the best grasp (z*): flags joint-limit contact and near-singular speeds",
                 ),
             )
         if "drive" in allowed:
             with gui.add_folder("Drive (your hand on the master)"):
                 gui.add_markdown(_DRIVE_HELP)
+                with gui.add_folder("Details", expand_by_default=False):
+                    gui.add_markdown(_DRIVE_DETAILS)
                 self._add("let_go", gui.add_button("Let go of the master"))
-        with gui.add_folder("Gains (eq. 22)"):
+        with gui.add_folder("Pull strength (gains)"):
             form = form_from_gains(handlers.gains)
             for name, (quantity, group, unit) in FIELDS.items():
-                label = f"{_SYMBOL[quantity]} {group} [{unit}]"
-                self._add(name, gui.add_number(label, form[name], step=0.001, disabled="set_gains" not in allowed))
+                label = f"{_PLAIN[quantity]}, {_GROUP[group]} [{unit}]"
+                hint = f"{_SYMBOL[quantity]} {group}: the impedance law's {quantity} (eqs. 20-22)"
+                disabled = "set_gains" not in allowed
+                self._add(name, gui.add_number(label, form[name], step=0.001, disabled=disabled, hint=hint))
             self.derived = gui.add_markdown("")
             self._add("apply_gains", gui.add_button("Apply gains", disabled="set_gains" not in allowed))
         with gui.add_folder("System settings (supervisor)", expand_by_default=False):
@@ -227,8 +238,9 @@ class ClientPanel:
             return
         d = derived(gains)
         self.derived.content = (
-            f"omega_n = {d.natural_frequency_rad_s['trans']:.1f} / {d.natural_frequency_rad_s['rot']:.1f} rad/s, "
-            f"zeta = {d.damping_ratio['trans']:.2f} / {d.damping_ratio['rot']:.2f} (trans / rot)"
+            f"The pull settles at {d.natural_frequency_rad_s['trans']:.1f} / {d.natural_frequency_rad_s['rot']:.1f} "
+            f"rad/s (omega_n), damping ratio {d.damping_ratio['trans']:.2f} / {d.damping_ratio['rot']:.2f} (zeta), "
+            "moving / turning"
         )
 
     def _release(self, role: Role, client_id: int | None) -> Outcome:

@@ -84,6 +84,8 @@ WAITING_FOR_OPTIMUM = (
     "(seconds after the start)"
 )
 WAITING_FOR_COSTMAP = "waiting for the optimiser's cost map"
+# The cost map's legend in plain words; the paper's symbol after them (Selvaggio et al. 2019, eq. 8).
+SCORE_LEGEND = "Joint-limit and dexterity score (H, eq. 8), good (low) to poor (high)"
 _COMMANDS = ("accept_grasp", "gains", "guidance_enable", "needle_nudge", "reset", "run_stitch", "scenario")
 
 
@@ -488,7 +490,7 @@ class Dashboard:
         self.heatmap_image.image = image.image
         legend = " ".join(f"<span style='color:rgb{rgb}'>&#9632;</span> {h:.3g}" for h, rgb in image.scale.legend(5))
         self.legend.content = (
-            f"H (eq. 8), low to high: {legend} &nbsp; <span style='color:rgb(215,38,38)'>&#9632;</span> infeasible"
+            f"{SCORE_LEGEND}: {legend} &nbsp; <span style='color:rgb(215,38,38)'>&#9632;</span> the stitch fails there"
         )
 
     def run(self) -> None:

@@ -115,7 +115,7 @@ def _open_view(context: Any, system: RunningSystem, role: str, *, dpr: float = 0
         screenshot(page, f"failed-{role}")
         (artifacts_dir() / f"failed-{role}.txt").write_text(page.inner_text("body"))
         raise
-    page.get_by_text("H (eq. 8), low to high").wait_for()  # the cost map's legend: the map has arrived
+    page.get_by_text("Joint-limit and dexterity score").wait_for()  # the cost map legend: the map has arrived
     # Let the scene's first frames (shader compilation, the environment map) pass before using the page.
     for _ in range(2):
         page.evaluate("() => new Promise(done => requestAnimationFrame(() => done(true)))")
@@ -224,7 +224,7 @@ def test_a_grasp_accepted_through_the_page_is_recorded_in_the_database(context: 
 def test_an_observer_page_cannot_change_a_gain(context: Any, system: RunningSystem) -> None:
     before = get_config(system.bus.session, system.bus.keys.app, "guidance").values["stiffness"]
     page = _open_view(context, system, "observer")
-    field = page.get_by_label("K_p trans [N/m]")
+    field = page.get_by_label("Pull strength, moving [N/m]")
     apply = page.get_by_role("button", name="Apply gains")
     assert field.is_disabled() and apply.is_disabled()
     screenshot(page, "view-observer")

@@ -169,7 +169,7 @@ def test_guidance_text_says_pulling_off_or_the_fault() -> None:
         stamp=1.0, seq=1, enabled=True, fault=None, wrench=(3.0, 0.0, 0.0, 0.0, 0.0, 0.0), distance_m=0.05,
         force_cap_N=3.0, torque_cap_Nm=0.1, status="capped",
     )  # fmt: skip
-    assert guidance_text(base) == "**Guidance on:** 3.0 N (capped), 50 mm from z*"
+    assert guidance_text(base) == "**Guidance on:** pulling your hand with 3.0 N (capped), 50 mm from the best grasp"
     assert "no target" in guidance_text(base.model_copy(update={"distance_m": None}))
     assert guidance_text(base.model_copy(update={"enabled": False})) == "**Guidance off**"
     faulted = guidance_text(base.model_copy(update={"enabled": False, "fault": "no target: optimum stale 3.0 s"}))

@@ -146,7 +146,11 @@ def test_every_viewer_reads_what_the_guidance_does_and_why_it_stopped(live: tupl
 
             return check
 
-        wait_until(shows(_guidance_state(), "**Guidance on:** 2.0 N, 12 mm from z*"), 10.0, "the pull")
+        wait_until(
+            shows(_guidance_state(), "**Guidance on:** pulling your hand with 2.0 N, 12 mm from the best grasp"),
+            10.0,
+            "the pull",
+        )
         fault = "watchdog: stale MTMR/measured_js 3.4 ms (limit 3 periods)"
         stopped = _guidance_state(enabled=False, fault=fault, wrench=(0.0,) * 6)
         wait_until(shows(stopped, f"**Guidance fault:** {fault}"), 10.0, "the fault text")

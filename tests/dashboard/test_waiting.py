@@ -1,4 +1,5 @@
-"""Before the optimiser's first optimum the panel says what it is waiting for; the first optimum clears it."""
+"""Plain words on the panel: what it waits for before the first optimum, and the gains named for what they do
+with the paper's symbol in the tooltip."""
 
 from __future__ import annotations
 
@@ -6,9 +7,11 @@ import time
 
 from app.bus.schemas import Branch, Iterate, JsonCodec, Optimum
 from app.bus.session import EVENT, declare_publisher
+from app.dashboard.roles import ROLE_HEADER, Role
 from app.dashboard.service import WAITING_FOR_COSTMAP, WAITING_FOR_OPTIMUM, Dashboard
 from app.services.harness import HeadlessSystem
-from tests.dashboard.support import wait_until
+from tests.dashboard.support import new_panel, wait_until
+from tests.dashboard.wsclient import RawClient
 
 
 def test_the_panel_waits_for_the_first_optimum_and_then_says_nothing(live: tuple[HeadlessSystem, Dashboard]) -> None:
@@ -33,3 +36,17 @@ def test_the_panel_waits_for_the_first_optimum_and_then_says_nothing(live: tuple
             return dash.grasp_status.content == ""
 
         wait_until(cleared, 10.0, "the waiting line to go once an optimum arrived")
+
+
+def test_the_gains_are_named_in_plain_words_with_the_symbol_in_the_tooltip(
+    live: tuple[HeadlessSystem, Dashboard],
+) -> None:
+    _system, dash = live
+    before = set(dash.panels)
+    with RawClient(dash.port, headers={ROLE_HEADER: "trainee"}):
+        panel = new_panel(dash, Role.TRAINEE, before)
+        stiffness = panel.inputs["Kp_trans"]
+        assert stiffness.label == "Pull strength, moving [N/m]"
+        assert stiffness.hint.startswith("K_p trans")
+        assert panel.inputs["M_rot"].label == "Hand inertia, turning [kg·m²]"
+        assert "omega_n" in panel.derived.content and panel.derived.content.startswith("The pull settles at")
