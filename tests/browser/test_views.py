@@ -20,6 +20,7 @@ from typing import Any
 
 import pytest
 
+from app.api.records import RecordsDB
 from app.api.settings import generate_tokens
 from app.bus.schemas import GraspTaken, JsonCodec, Optimum, SimHand
 from app.bus.session import free_tcp_port, get_config
@@ -214,11 +215,6 @@ def test_a_grasp_accepted_through_the_page_is_recorded_in_the_database(context: 
     assert (record["z_n"], record["z_alpha_rad"]) == pytest.approx(taken.z)
     assert record["cost_ratio"] == pytest.approx(taken.H / optimum.H, rel=1e-6)
     screenshot(page, "view-trainee-accepted")
-    # The trainee's history page: their own progress first, then the learning curve of the attempt.
-    page.goto(system.url + "/sessions")
-    page.get_by_role("heading", name="Your progress").wait_for()
-    assert page.get_by_role("img", name=re.compile("Learning curve")).count() == 1
-    screenshot(page, "sessions-trainee")
 
 
 def test_an_observer_page_cannot_change_a_gain(context: Any, system: RunningSystem) -> None:
@@ -273,3 +269,40 @@ def test_a_supervisor_sets_the_force_cap_and_the_motion_scale_from_the_page(
     sim = get_config(bus.session, bus.keys.app, "sim").values
     assert guidance["force_cap_N"] == 4.0 and guidance["teleoperation_scale"] == 0.25
     assert sim["teleoperation_scale"] == 0.25
+
+
+def _practised(database: Path, trainee: str, times_to_grasp_s: list[float]) -> None:
+    """Completed attempts of ``trainee`` written to the front door's own records file, an hour ago onwards."""
+    db = RecordsDB(database)
+    try:
+        start = time.time() - 3600.0
+        for k, seconds in enumerate(times_to_grasp_s):
+            attempt = db.start(trainee=trainee, scenario="sh26-port", gains=None, now=start + 300.0 * k)
+            db.update(
+                attempt.id,
+                status="completed",
+                grasped_at=attempt.started_at + seconds,
+                ended_at=attempt.started_at + seconds + 5.0,
+                time_to_grasp_s=seconds,
+                cost_ratio=1.0 + 0.02 * seconds,
+                position_residual_mm=0.05 * seconds,
+                stitch_success=True,
+                joint_limit_hit=k == 0,
+            )
+    finally:
+        db.close()
+
+
+def test_a_trainees_session_history_shows_their_progress_first(context: Any, system: RunningSystem) -> None:
+    _practised(system.database, "trainee", [41.0, 28.5, 19.0, 22.0, 14.5])
+    page = context.new_page()
+    page.set_default_timeout(PAGE_TIMEOUT_MS)
+    page.goto(system.link("trainee", "/sessions"))
+    page.get_by_role("heading", name="Your progress").wait_for()
+    cells = page.locator("table.progress tbody tr").first.locator("td").all_inner_texts()
+    own = [r for r in _records(system.database) if r["trainee"] == "trainee"]  # with any grasp taken above
+    best_s = min(r["time_to_grasp_s"] for r in own if r["time_to_grasp_s"] is not None)
+    assert cells[0] == "trainee" and cells[1] == str(len(own)) and cells[6] == f"{best_s:.1f}"
+    assert page.get_by_role("img", name=re.compile("Learning curve")).count() == 1
+    assert not page.locator("details.glossary").get_attribute("open")  # the glossary is folded
+    screenshot(page, "sessions-trainee")
