@@ -47,10 +47,10 @@ SETTINGS: Mapping[str, SettingField] = {
     ),
     "samples": SettingField("Stitch samples N", (("optimiser", "samples"),), 5, 1001, integer=True, step=1),
     "joint_limit_lambda": SettingField(
-        "lambda (joint-limit term, eq. 9)", (("optimiser", "joint_limit_lambda"),), 0.0, 1000.0, lower_open=True
+        "Joint-limit weight (lambda, eq. 9)", (("optimiser", "joint_limit_lambda"),), 0.0, 1000.0, lower_open=True
     ),
     "manipulability_weight": SettingField(
-        "w_s (manipulability term, eq. 8)", (("optimiser", "manipulability_weight"),), 0.0, 1000.0
+        "Dexterity weight (w_s, eq. 8)", (("optimiser", "manipulability_weight"),), 0.0, 1000.0
     ),
 }
 
