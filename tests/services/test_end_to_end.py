@@ -17,7 +17,7 @@ from app.grasp import GraspProblem
 from app.services.harness import HeadlessSystem
 from app.services.settings import Settings
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "01_headless_grasp.py"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "04_headless_grasp.py"
 
 
 def _example() -> ModuleType:
