@@ -20,6 +20,7 @@ from typing import Any
 
 import pytest
 
+from app.api.records import RecordsDB
 from app.api.settings import generate_tokens
 from app.bus.schemas import GraspTaken, JsonCodec, Optimum, SimHand
 from app.bus.session import free_tcp_port, get_config
@@ -32,6 +33,10 @@ START_TIMEOUT_S = 180.0  # seven processes importing numpy, Pinocchio and numba 
 PAGE_TIMEOUT_MS = 300_000  # software WebGL at load 10: the first frames took 30-42 s, on the slow CI kind > 120 s
 VISER_LOADER_EVAL = "uncaught: Evaluating a string as JavaScript violates the following Content Security Policy"
 STITCH_PLAYED = re.compile(r"Run stitch from z = .*\(played\): (clear: min margin|joint-limit|near-singular)")
+README_VIEWPORT = {"width": 1400, "height": 860}
+# viser's notices (Mantine notifications: "Software WebGL rendering detected" on a machine without a GPU)
+# cover a corner of the scene; the picture is of the scene.
+REMOVE_NOTICES = "() => document.querySelectorAll('[class*=\"Notification-root\"]').forEach(n => n.remove())"
 MAX_ACCEPTS = 3  # the grasp service refuses a tool outside the capture tolerance; settle and try again
 
 
@@ -88,8 +93,11 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RunningSystem]:
         bus.stop()
 
 
-def _open_view(context: Any, system: RunningSystem, role: str) -> Any:
-    """Sign in with ``role``'s link, follow the landing page's link to the 3D view, wait until it is live."""
+def _open_view(context: Any, system: RunningSystem, role: str, *, dpr: float = 0.25) -> Any:
+    """Sign in with ``role``'s link, follow the landing page's link to the 3D view, wait until it is live.
+
+    ``dpr``: the pixel density viser renders at; software WebGL on a 2-core machine: a quarter keeps the page
+    lighter (a viser option)."""
     page = context.new_page()
     page.set_default_timeout(PAGE_TIMEOUT_MS)
     problems: list[str] = []  # what the page itself reports: uncaught errors, console errors (CSP refusals)
@@ -101,15 +109,14 @@ def _open_view(context: Any, system: RunningSystem, role: str) -> Any:
     screenshot(page, f"landing-{role}")
     link = page.get_by_role("link", name="3D guidance view")
     assert link.get_attribute("href") == "/view/"
-    # Software WebGL on a 2-core machine: a quarter of the pixel density keeps the page lighter (a viser option).
-    page.goto(f"{system.url}/view/?fixedDpr=0.25")
+    page.goto(f"{system.url}/view/?fixedDpr={dpr:g}")
     try:
         page.get_by_text(f"Role: {role}").wait_for()
     except Exception:
         screenshot(page, f"failed-{role}")
         (artifacts_dir() / f"failed-{role}.txt").write_text(page.inner_text("body"))
         raise
-    page.get_by_text("H (eq. 8), low to high").wait_for()  # the cost map's legend: the map has arrived
+    page.get_by_text("Joint-limit and dexterity score").wait_for()  # the cost map legend: the map has arrived
     # Let the scene's first frames (shader compilation, the environment map) pass before using the page.
     for _ in range(2):
         page.evaluate("() => new Promise(done => requestAnimationFrame(() => done(true)))")
@@ -123,6 +130,20 @@ def test_no_token_no_page(context: Any, system: RunningSystem) -> None:
         assert response is not None and response.status == 401, path
         assert "viser" not in page.content().lower()
     screenshot(page, "no-token")
+
+
+def test_the_sign_in_page_explains_the_links_and_takes_a_pasted_token(context: Any, system: RunningSystem) -> None:
+    page = context.new_page()
+    response = page.goto(system.url + "/")
+    assert response is not None and response.status == 401
+    page.get_by_role("heading", name="Sign in").wait_for()
+    assert "sign in as trainee" in page.inner_text("body")  # what the links printed by needleguide up look like
+    screenshot(page, "sign-in")
+    page.get_by_label("Token").fill(system.tokens["observer"])
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_text("Signed in as").wait_for()
+    assert page.url.rstrip("/") == system.url  # the pasted token left the address, as the link's does
+    assert "(observer)" in page.inner_text("header")
 
 
 def test_trainee_view_loads_through_the_front_door_with_the_needle_and_the_cost_map(
@@ -199,7 +220,7 @@ def test_a_grasp_accepted_through_the_page_is_recorded_in_the_database(context: 
 def test_an_observer_page_cannot_change_a_gain(context: Any, system: RunningSystem) -> None:
     before = get_config(system.bus.session, system.bus.keys.app, "guidance").values["stiffness"]
     page = _open_view(context, system, "observer")
-    field = page.get_by_label("K_p trans [N/m]")
+    field = page.get_by_label("Pull strength, moving [N/m]")
     apply = page.get_by_role("button", name="Apply gains")
     assert field.is_disabled() and apply.is_disabled()
     screenshot(page, "view-observer")
@@ -213,6 +234,22 @@ def test_an_observer_page_cannot_change_a_gain(context: Any, system: RunningSyst
     page.get_by_text("Refused: a observer may not change").first.wait_for()
     assert get_config(system.bus.session, system.bus.keys.app, "guidance").values["stiffness"] == before
     screenshot(page, "view-observer-refused")
+
+
+def test_the_3d_view_at_full_resolution_for_the_readme(chromium: Any, system: RunningSystem) -> None:
+    """The observer's view (the scene without gizmos) at the README's size: docs/img/ takes it (scripts/screenshots)."""
+    context = chromium.new_context(viewport=README_VIEWPORT)
+    try:
+        page = _open_view(context, system, "observer", dpr=1.0)
+        page.get_by_text("Role: observer").wait_for()
+        page.evaluate(REMOVE_NOTICES)
+        for _ in range(3):
+            page.evaluate("() => new Promise(done => requestAnimationFrame(() => done(true)))")
+        path = artifacts_dir() / "readme-3d-view.png"
+        page.screenshot(path=str(path), timeout=PAGE_TIMEOUT_MS)
+        assert path.stat().st_size > 50_000  # a drawn scene, not an empty canvas
+    finally:
+        context.close()
 
 
 def test_a_supervisor_sets_the_force_cap_and_the_motion_scale_from_the_page(
@@ -232,3 +269,40 @@ def test_a_supervisor_sets_the_force_cap_and_the_motion_scale_from_the_page(
     sim = get_config(bus.session, bus.keys.app, "sim").values
     assert guidance["force_cap_N"] == 4.0 and guidance["teleoperation_scale"] == 0.25
     assert sim["teleoperation_scale"] == 0.25
+
+
+def _practised(database: Path, trainee: str, times_to_grasp_s: list[float]) -> None:
+    """Completed attempts of ``trainee`` written to the front door's own records file, an hour ago onwards."""
+    db = RecordsDB(database)
+    try:
+        start = time.time() - 3600.0
+        for k, seconds in enumerate(times_to_grasp_s):
+            attempt = db.start(trainee=trainee, scenario="sh26-port", gains=None, now=start + 300.0 * k)
+            db.update(
+                attempt.id,
+                status="completed",
+                grasped_at=attempt.started_at + seconds,
+                ended_at=attempt.started_at + seconds + 5.0,
+                time_to_grasp_s=seconds,
+                cost_ratio=1.0 + 0.02 * seconds,
+                position_residual_mm=0.05 * seconds,
+                stitch_success=True,
+                joint_limit_hit=k == 0,
+            )
+    finally:
+        db.close()
+
+
+def test_a_trainees_session_history_shows_their_progress_first(context: Any, system: RunningSystem) -> None:
+    _practised(system.database, "trainee", [41.0, 28.5, 19.0, 22.0, 14.5])
+    page = context.new_page()
+    page.set_default_timeout(PAGE_TIMEOUT_MS)
+    page.goto(system.link("trainee", "/sessions"))
+    page.get_by_role("heading", name="Your progress").wait_for()
+    cells = page.locator("table.progress tbody tr").first.locator("td").all_inner_texts()
+    own = [r for r in _records(system.database) if r["trainee"] == "trainee"]  # with any grasp taken above
+    best_s = min(r["time_to_grasp_s"] for r in own if r["time_to_grasp_s"] is not None)
+    assert cells[0] == "trainee" and cells[1] == str(len(own)) and cells[6] == f"{best_s:.1f}"
+    assert page.get_by_role("img", name=re.compile("Learning curve")).count() == 1
+    assert not page.locator("details.glossary").get_attribute("open")  # the glossary is folded
+    screenshot(page, "sessions-trainee")

@@ -1,4 +1,4 @@
-"""A full guided grasp over the bus, driven by the documented example client (examples/01).
+"""A full guided grasp over the bus, driven by the documented example client (examples/04).
 
 The whole headless system runs as real processes (router, sim, optimiser, guidance, grasp); the client
 uses nothing but zenoh and the JSON payloads of docs/bus.md. Every step is observed on the bus: the
@@ -17,7 +17,7 @@ from app.grasp import GraspProblem
 from app.services.harness import HeadlessSystem
 from app.services.settings import Settings
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "01_headless_grasp.py"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "04_headless_grasp.py"
 
 
 def _example() -> ModuleType:
