@@ -19,7 +19,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from app.bus.codec import DEFAULT_CDR_MAX_BYTES, check_size
-from app.bus.errors import InvalidMessage, MessageRejected
+from app.bus.errors import InvalidMessage, MessageRejected, NonFiniteRejected, NonFiniteValues
 from app.bus.messages import (
     STATE_COMMANDS,
     EmptyMsg,
@@ -120,6 +120,8 @@ class CdrCodec(Generic[M]):
             raise MessageRejected(key, f"malformed {self.type_name} ({len(payload)} B): {exc}") from exc
         try:
             return self.from_ros(ros)
+        except NonFiniteValues as exc:
+            raise NonFiniteRejected(key, f"invalid {self.type_name}: {exc}") from exc
         except InvalidMessage as exc:
             raise MessageRejected(key, f"invalid {self.type_name}: {exc}") from exc
 

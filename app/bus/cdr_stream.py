@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike
 
 from app.bus.cdr import CDR_LE_HEADER, JOINT_STATE, POSE_STAMPED, WRENCH_STAMPED
 from app.bus.codec import Codec, FrameChecked, check_size
-from app.bus.errors import InvalidMessage, MessageRejected
+from app.bus.errors import InvalidMessage, MessageRejected, NonFiniteRejected, NonFiniteValues
 from app.bus.messages import JointStateMsg, PoseMsg, Stamp, WrenchMsg
 
 __all__ = [
@@ -170,6 +170,8 @@ class StreamCodec(Generic[M]):
         sec, nanosec, values = read
         try:
             return self.build(Stamp(sec, nanosec), values)
+        except NonFiniteValues as exc:
+            raise NonFiniteRejected(key, f"invalid {self.type_name}: {exc}") from exc
         except InvalidMessage as exc:
             raise MessageRejected(key, f"invalid {self.type_name}: {exc}") from exc
 

@@ -11,6 +11,8 @@ __all__ = [
     "InvalidMessage",
     "InvalidRate",
     "MessageRejected",
+    "NonFiniteRejected",
+    "NonFiniteValues",
     "RemoteError",
     "SessionError",
 ]
@@ -38,6 +40,15 @@ class InvalidMessage(BusError, ValueError):
 
     Raised when constructing a message; a decoder turns it into :class:`MessageRejected` for its key.
     """
+
+
+class NonFiniteValues(InvalidMessage):
+    """A message with NaN or infinite numbers where it needs finite ones."""
+
+
+class NonFiniteRejected(MessageRejected):
+    """A received payload refused because it carries NaN or infinite numbers (:class:`NonFiniteValues`):
+    a consumer that must latch on bad numbers (the guidance) tells it from a malformed payload by type."""
 
 
 class InvalidRate(BusError, ValueError):

@@ -16,7 +16,7 @@ from typing import Any, Final, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from app.bus.errors import InvalidMessage
+from app.bus.errors import InvalidMessage, NonFiniteValues
 from app.kinematics.se3 import Array, make_transform, matrix_from_quaternion_xyzw, quaternion_xyzw_from_matrix
 
 __all__ = [
@@ -60,7 +60,7 @@ def _vector(what: str, value: ArrayLike, length: int | None = None) -> Array:
     if length is not None and out.shape != (length,):
         raise InvalidMessage(f"{what} must have {length} entries, got {out.size}")
     if not np.all(np.isfinite(out)):
-        raise InvalidMessage(f"{what} must be finite (no NaN or inf), got {out.tolist()}")
+        raise NonFiniteValues(f"{what} must be finite (no NaN or inf), got {out.tolist()}")
     out.flags.writeable = False
     return out
 
@@ -94,7 +94,7 @@ class Stamp:
     @classmethod
     def from_seconds(cls, seconds: float) -> Stamp:
         if not math.isfinite(seconds):
-            raise InvalidMessage(f"stamp must be finite, got {seconds!r}")
+            raise NonFiniteValues(f"stamp must be finite, got {seconds!r}")
         return cls.from_ns(round(seconds * _NS_PER_S))
 
     @classmethod

@@ -37,6 +37,7 @@ __all__ = [
     "ConfigSet",
     "ConfigValue",
     "Costmap",
+    "FaultKindName",
     "Gains",
     "GraspCandidate",
     "GraspTaken",
@@ -200,13 +201,24 @@ class LoopStats(Payload):
     input_stamp: Stamp | None = None
 
 
+# Why the cue is not live: the values of app.control.guidance_machine.FaultKind (a test keeps them equal).
+# "waiting", "not_ready", "off", "no_target" and "dropout" clear by themselves; the rest latch until an enable.
+FaultKindName = Literal[
+    "waiting", "not_ready", "off", "no_target", "dropout",
+    "watchdog", "link_delay", "nan_input", "driver_lost", "optimiser_gone",
+]  # fmt: skip
+
+
 class GuidanceState(Payload):
     """``needleguide/guidance/state``, at the loop rate: the cue actually commanded and why."""
 
     stamp: Stamp
     seq: Annotated[int, Field(ge=0)]  # +1 per loop period; a gap is a lost message
     enabled: bool
-    fault: Text | None  # null, or why guidance is off (e.g. "stale MTMR/measured_js")
+    fault: Text | None  # null, or why guidance is off, for people (e.g. "input gap: MTMR/measured_js 3.1 ms")
+    fault_kind: FaultKindName | None = None  # null exactly when fault is; what programs read
+    dropouts: Annotated[int, Field(ge=0)] = 0  # short input gaps since the service started (none latched)
+    latched_faults: Annotated[int, Field(ge=0)] = 0  # faults latched since the service started
     wrench: Vector6  # [N, N·m], tip wrench commanded, base axes; zeros when disabled or faulted
     distance_m: Annotated[float, Field(ge=0.0)] | None  # to the target grasp; null without a target
     orientation_error_rad: Annotated[float, Field(ge=0.0)] | None = None

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.bus.schemas import GuidanceState
+from app.control.guidance_machine import FaultKind
 
 __all__ = [
     "TripFigures",
@@ -35,6 +36,19 @@ def force_N(state: GuidanceState) -> float:
 
 def torque_Nm(state: GuidanceState) -> float:
     return math.sqrt(sum(v * v for v in state.wrench[3:]))
+
+
+# The faults of an input gap: a dropout zeroes the cue first; a longer gap, or the driver's death, latches.
+INPUT_GAP_KINDS = frozenset({FaultKind.DROPOUT, FaultKind.WATCHDOG, FaultKind.DRIVER_LOST})
+
+
+def is_latched(state: GuidanceState) -> bool:
+    """A fault that needs an explicit enable (``GuidanceState.fault_kind``)."""
+    return state.fault_kind is not None and FaultKind(state.fault_kind).latched
+
+
+def is_kind(state: GuidanceState, kinds: frozenset[FaultKind]) -> bool:
+    return state.fault_kind is not None and FaultKind(state.fault_kind) in kinds
 
 
 def is_zero_cue(state: GuidanceState) -> bool:
@@ -96,21 +110,17 @@ def trip_after(
     t_fault: float,
     rate_hz: float,
     *,
-    fault_prefix: str = "watchdog",
+    kinds: frozenset[FaultKind] = INPUT_GAP_KINDS,
     stale_periods: float = 3.0,
 ) -> TripFigures | None:
-    """The first zero-cue state whose fault starts with ``fault_prefix`` and that follows the last state
+    """The first zero-cue state whose fault is of ``kinds`` (an input gap's) and that follows the last state
     stamped before ``t_fault``; None if there is none in ``states`` (ordered by arrival)."""
     ordered = sorted(states, key=lambda s: s.seq)
     before = [s for s in ordered if s.stamp < t_fault]
     engaged = bool(before) and before[-1].enabled and not is_zero_cue(before[-1])
     start_seq = before[-1].seq if before else -1
     trip = next(
-        (
-            s
-            for s in ordered
-            if s.seq > start_seq and is_zero_cue(s) and (s.fault or "").startswith(fault_prefix) and not s.enabled
-        ),
+        (s for s in ordered if s.seq > start_seq and is_zero_cue(s) and is_kind(s, kinds) and not s.enabled),
         None,
     )
     if trip is None:

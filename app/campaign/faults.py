@@ -21,10 +21,11 @@ from typing import Any
 
 from app.bus.errors import BusTimeout
 from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec, Reset
-from app.campaign.analysis import TripFigures, force_N, is_zero_cue, seq_gaps, trip_after
+from app.campaign.analysis import TripFigures, force_N, is_kind, is_latched, is_zero_cue, seq_gaps, trip_after
 from app.campaign.probe import Stream
 from app.campaign.results import ItemResult
 from app.campaign.rig import EVENT_TIMEOUT_S, START_TIMEOUT_S, Rig, RigOptions, open_rig
+from app.control.guidance_machine import FaultKind
 
 __all__ = [
     "FREEZE_LONG_S",
@@ -69,7 +70,7 @@ def _record_trip(result: ItemResult, prefix: str, trip: TripFigures | None, opts
 
 
 def _tripped_after(t_fault: float) -> Callable[[GuidanceState], bool]:
-    return lambda s: s.stamp > t_fault and is_zero_cue(s) and (s.fault or "").startswith("watchdog")
+    return lambda s: s.stamp > t_fault and is_zero_cue(s) and is_latched(s)
 
 
 def _arm_and_inject(rig: Rig, inject: Callable[[], float]) -> tuple[float, TripFigures | None, int]:
@@ -386,9 +387,7 @@ def router_restart(
         result.figures["launcher_restarts"] = {name: rig.restarts(name) for name in pids}
         result.check("no_manual_step_no_restart", rig.pids() == pids and not any(rig.restarts(n) for n in pids))
         after_back = [s for s in states.messages() if s.stamp > t_back]
-        result.figures["guidance_tripped_by_outage"] = bool(after_back) and (after_back[0].fault or "").startswith(
-            "watchdog"
-        )
+        result.figures["guidance_tripped_by_outage"] = bool(after_back) and is_latched(after_back[0])
         _reenable(rig, result)
     return result
 
@@ -396,6 +395,7 @@ def router_restart(
 # ---------------------------------------------------------------------------------------------- fault 4
 
 OPTIMUM_REACTION_PERIODS = 5  # an EVENT message's trip through the router, then the next guidance period uses it
+TARGET_FAULT_KINDS = frozenset({FaultKind.NO_TARGET, FaultKind.OPTIMISER_GONE})  # the optimiser's faults, as shown
 
 
 def _servo_after(servo: Stream[Any], t_from: float, t_to: float) -> tuple[int, int]:
@@ -406,8 +406,9 @@ def _servo_after(servo: Stream[Any], t_from: float, t_to: float) -> tuple[int, i
 
 def _api_fault(rig: Rig, attempts: int = 10) -> str | None:
     """The guidance fault the front door shows (``GET /api/v1/state``), as the UI reads it; polled (with a
-    re-enable between reads, in case a watchdog trip of the loaded machine hides it) until it names the
-    missing target or ``attempts`` reads were made. None without a front door."""
+    re-enable between reads, in case a watchdog trip of the loaded machine hides it) until its kind is the
+    missing target (:data:`TARGET_FAULT_KINDS`) or ``attempts`` reads were made; then the text, which is
+    returned only in that case. None without a front door or without such a fault."""
     import httpx
 
     from app.bus.schemas import GuidanceEnable, JsonCodec
@@ -419,8 +420,9 @@ def _api_fault(rig: Rig, attempts: int = 10) -> str | None:
     with httpx.Client(base_url=rig.api_url, timeout=10.0, headers=headers) as client:
         for _ in range(attempts):
             body = client.get("/api/v1/state").json()
-            fault = ((body.get("guidance") or {}).get("message") or {}).get("fault")
-            if fault is not None and fault.startswith("no target"):
+            message = (body.get("guidance") or {}).get("message") or {}
+            fault = message.get("fault")
+            if fault is not None and message.get("fault_kind") in TARGET_FAULT_KINDS:
                 return str(fault)
             rig.system.publish(
                 rig.keys.app.command("guidance_enable"),
@@ -428,15 +430,23 @@ def _api_fault(rig: Rig, attempts: int = 10) -> str | None:
                 GuidanceEnable(stamp=time.time(), enabled=True),
             )
             time.sleep(0.3)
-    return None if fault is None else str(fault)
+    return None
+
+
+def _resume_with_enable(rig: Rig, result: ItemResult, prefix: str) -> None:
+    try:
+        rig.pulling(timeout_s=30.0)
+        result.check(f"{prefix}guidance_resumes_after_repair", True)
+    except BusTimeout:
+        result.check(f"{prefix}guidance_resumes_after_repair", False)
 
 
 def _wait_no_target(
     rig: Rig, states: Stream[GuidanceState], t_fault: float, after: int, timeout_s: float
 ) -> tuple[GuidanceState | None, int]:
-    """The first zero-cue state stamped after ``t_fault`` whose fault is the missing target, and how many
-    watchdog trips of the loaded machine came first (each answered by a re-enable, so the target's own
-    fault can show)."""
+    """The first zero-cue state stamped after ``t_fault`` whose fault is the missing target (no target, or
+    the optimiser gone), and how many other latched faults of the loaded machine came first (each answered
+    by a re-enable, so the target's own fault can show)."""
     from app.bus.schemas import GuidanceEnable, JsonCodec
 
     deadline = time.monotonic() + timeout_s
@@ -444,15 +454,13 @@ def _wait_no_target(
     while time.monotonic() < deadline:
         try:
             index, _, state = states.wait_for(
-                lambda s: (
-                    s.stamp > t_fault and is_zero_cue(s) and (s.fault or "").startswith(("no target", "watchdog"))
-                ),
+                lambda s: s.stamp > t_fault and is_zero_cue(s) and (is_kind(s, TARGET_FAULT_KINDS) or is_latched(s)),
                 1.0,
                 after=index,
             )
         except BusTimeout:
             continue
-        if (state.fault or "").startswith("no target"):
+        if is_kind(state, TARGET_FAULT_KINDS):
             return state, trips
         trips += 1
         index += 1
@@ -515,9 +523,10 @@ def _optimiser_case(
         result.figures[f"{prefix}fault_lasted_s"] = round(end - zero.stamp, 3)
         result.figures[f"{prefix}servo_cf_messages_during_fault"] = count
         result.figures[f"{prefix}servo_cf_nonzero_during_fault"] = nonzero
-        result.check(f"{prefix}nothing_reaches_the_master", count > 0 and nonzero == 0)
+        # a latched fault (the optimiser gone) sends nothing at all; a missing target sends zero wrenches
+        result.check(f"{prefix}nothing_reaches_the_master", (count > 0 or is_latched(zero)) and nonzero == 0)
         result.figures[f"{prefix}front_door_state_fault"] = ui
-        if rig.api_url is not None and ui is not None and ui.startswith("no target"):
+        if rig.api_url is not None and ui is not None:
             result.check(f"{prefix}ui_says_why", True)
         elif rig.api_url is not None and repaired and repaired[0] < zero.stamp + 3.0:
             result.notes.append(
@@ -526,6 +535,9 @@ def _optimiser_case(
         elif rig.api_url is not None:
             result.check(f"{prefix}ui_says_why", False)
     clear()
+    if zero is not None and is_latched(zero):  # the optimiser gone latched: the operator enables again
+        _resume_with_enable(rig, result, prefix)
+        return
     if case != "kill":
         rig.system.publish(
             rig.keys.app.command("needle_nudge"),

@@ -30,6 +30,7 @@ from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec
 from app.campaign.analysis import cap_excess, force_N, percentiles, seq_gaps
 from app.campaign.results import ItemResult
 from app.campaign.rig import Rig, RigOptions, open_rig
+from app.control.guidance_machine import FaultKind
 from app.sim.episode import EPISODE_SAFETY
 
 __all__ = ["DEFAULT_CASES", "LinkCase", "link_impairment", "netem_status", "reconstructed_tank"]
@@ -150,12 +151,12 @@ def _case(
     got = states.messages(s0)
     samples = {m.stamp.to_seconds(): m for m in mtm.messages(max(0, m0 - 2000))}
     delays = [s.stamp - s.stats.input_stamp for s in got if s.stats and s.stats.input_stamp is not None]
-    faults = Counter((s.fault or "").split(":")[0] for s in got if s.fault)
+    faults = Counter(s.fault_kind for s in got if s.fault_kind)
     f_excess, t_excess = cap_excess(got)
     energies = [s.energy_J for s in got if s.energy_J is not None]
     lowest, used, missing = reconstructed_tank(got, samples, 1.0 / rig.system.settings.guidance_rate_hz)
     engaged = [s for s in got if s.enabled]
-    link_faults = [s for s in got if (s.fault or "").startswith("link delay")]
+    link_faults = [s for s in got if s.fault_kind == FaultKind.LINK_DELAY]
     return {
         "delay_ms": case.delay_ms,
         "loss": case.loss,

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from app.bus.schemas import NeedleNudge
-from app.campaign.analysis import percentiles
+from app.campaign.analysis import is_latched, percentiles
 from app.campaign.procs import established_peers, sample
 from app.campaign.results import ItemResult
 from app.campaign.rig import Rig, RigOptions, open_rig
@@ -66,9 +66,8 @@ def _guidance_window(rig: Rig, index: int) -> dict[str, Any]:
     return {
         "states": len(got),
         "missed_deadline_fraction": (last.deadline_misses - first.deadline_misses) / loops if loops else None,
-        "watchdog_trips": sum(
-            1 for a, b in itertools.pairwise(got) if a.fault is None and (b.fault or "").startswith("watchdog")
-        ),
+        "watchdog_trips": sum(1 for a, b in itertools.pairwise(got) if not is_latched(a) and is_latched(b)),
+        "dropouts": got[-1].dropouts - got[0].dropouts,
     }
 
 

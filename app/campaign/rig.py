@@ -28,7 +28,7 @@ from app.bus.cdr import EMPTY, JOINT_STATE
 from app.bus.errors import BusTimeout
 from app.bus.messages import EmptyMsg, JointStateMsg
 from app.bus.schemas import GuidanceState, JsonCodec, Optimum, SimHand
-from app.campaign.analysis import force_N
+from app.campaign.analysis import force_N, is_latched
 from app.campaign.probe import Probe, Stream
 from app.services.harness import HeadlessSystem
 from app.services.launcher import Launcher, service_command
@@ -250,7 +250,7 @@ class Rig:
             mark = len(states)
             try:
                 _, _, state = states.wait_for(
-                    lambda s: (s.enabled and force_N(s) >= min_force_N) or (s.fault or "").startswith("watchdog"),
+                    lambda s: (s.enabled and force_N(s) >= min_force_N) or is_latched(s),
                     timeout_s,
                     after=mark,
                     what="a pulling guidance state",

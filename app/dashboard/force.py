@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from app.bus.schemas import GuidanceState
+from app.control.guidance_machine import FaultKind
 from app.dashboard.colors import ramp
 from app.kinematics.se3 import Array
 
@@ -62,10 +63,15 @@ def force_arrow(
 
 def guidance_text(state: GuidanceState | None) -> str:
     """One line for every viewer on what the guidance is doing: pulling (force, distance to the target),
-    on without a target, off, or the fault that stopped it (and how it comes back). Values are rounded so
-    the text, and the message that carries it, only change when something a person can read changes."""
+    on without a target, off, a brief input gap (not a fault: it clears by itself), or the fault that
+    stopped it (and how it comes back). Values are rounded so the text, and the message that carries it,
+    only change when something a person can read changes."""
     if state is None:
         return "**Guidance:** no state from the guidance service"
+    if state.fault_kind == "dropout":  # a gap of a few periods: the cue comes back by itself
+        return "**Guidance: input gap** (the cue is zero for a moment and resumes by itself)"
+    if state.fault_kind is not None and not FaultKind(state.fault_kind).latched:  # waiting, not ready, off, no target
+        return f"**Guidance:** {state.fault}"
     if state.fault is not None:
         return f"**Guidance fault:** {state.fault}. The cue is zero; fresh data and Guidance on resume it."
     if not state.enabled:

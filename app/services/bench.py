@@ -8,13 +8,15 @@ guidance on, sends the simulated hand to a grasp, keeps the optimiser busy with 
 - latency from the MTM state's publication (its header stamp) to the command computed from it (the
   guidance state's stamp, taken as the command goes out), p50/p99/p99.9/max;
 - the same inside the guidance process (sample arrival to command publish);
-- the missed-deadline fraction of the guidance loop (its own count) and watchdog faults (each cleared
-  again with ``guidance_enable`` within 100 ms, as an operator would, and counted), with the fraction of
-  states in which guidance was engaged;
+- the missed-deadline fraction of the guidance loop (its own count); the guidance's ``dropouts`` (short
+  input gaps, no latch) and ``latched_faults`` over the recording (each latched fault cleared again with
+  ``guidance_enable`` within 100 ms, as an operator would, and counted as ``re_enables``); the fraction of
+  states in which guidance was engaged, overall and while enabled (``engaged_fraction_while_enabled``);
 - messages lost: gaps in the guidance states' sequence numbers as received here;
 - the simulator's side: gaps between consecutive MTM state stamps (what the watchdog sees when the
   driver falls behind), its late periods and dropped physics steps;
-- CPU used by each service process and the load average, and each 1 kHz service's CPU placement.
+- CPU used by each service process (and the router's) and each 1 kHz service's CPU placement;
+- the machine: CPU model and family (``/proc/cpuinfo``), CPU count, load average before and after.
 
 All figures come from one run; the machine is shared, so read them as what this machine did then.
 """
@@ -29,6 +31,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +44,7 @@ from app.bus.codec import DEFAULT_CDR_MAX_BYTES
 from app.bus.errors import MessageRejected
 from app.bus.keys import ServiceName
 from app.bus.schemas import GuidanceEnable, GuidanceState, JsonCodec, NeedleNudge, Optimum, SimHand
+from app.control.guidance_machine import FaultKind
 from app.errors import NeedleGuideError
 from app.services.harness import HeadlessSystem
 from app.services.launcher import Launcher
@@ -54,7 +58,6 @@ HEADLESS = ("sim", "optimiser", "guidance")
 UI = ("dashboard", "api")
 NUDGE_EVERY_S = 0.1  # keeps the optimiser re-solving: a 0.5 mm needle nudge every 100 ms
 NUDGE_M = 5e-4
-TRIPS = ("watchdog", "link delay")  # faults the bench clears with guidance_enable (and counts), as an operator
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 CONFIG_TIMEOUT_S = 10.0
 START_TIMEOUT_S = 180.0  # the front door's imports alone take a minute on a busy 2-core machine
@@ -104,6 +107,10 @@ class _Collector:
             return list(self.items)
 
 
+def _latched(state: GuidanceState) -> bool:
+    return state.fault_kind is not None and FaultKind(state.fault_kind).latched
+
+
 def _percentiles(values: list[float]) -> dict[str, float | None]:
     if not values:
         return {"p50": None, "p99": None, "p999": None, "max": None, "count": 0}
@@ -114,6 +121,23 @@ def _percentiles(values: list[float]) -> dict[str, float | None]:
         "p999": float(np.quantile(arr, 0.999)),
         "max": float(arr.max()),
         "count": len(values),
+    }
+
+
+def machine_kind() -> dict[str, Any]:
+    """CPU model name and family of this machine (``/proc/cpuinfo``'s first processor) and its CPU count."""
+    fields: dict[str, str] = {}
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if not line.strip():
+                break  # the first processor's block is enough
+            name, _, value = line.partition(":")
+            fields.setdefault(name.strip(), value.strip())
+    family = fields.get("cpu family")
+    return {
+        "cpu_model": fields.get("model name"),
+        "cpu_family": int(family) if family and family.isdigit() else family,
+        "cpus": os.cpu_count(),
     }
 
 
@@ -267,8 +291,8 @@ def run_bus_benchmark(
                 nudge.put(NeedleNudge(stamp=time.time(), translation_m=shift, rotation_rad=(0.0, 0.0, 0.0)))
                 k += 1
                 newest = states.newest()
-                if newest is not None and newest.fault is not None and newest.fault.startswith(TRIPS):
-                    enable.put(GuidanceEnable(stamp=time.time(), enabled=True))  # as an operator would
+                if newest is not None and _latched(newest):  # cleared with guidance_enable, as an operator would
+                    enable.put(GuidanceEnable(stamp=time.time(), enabled=True))
                     reenables += 1
                 time.sleep(NUDGE_EVERY_S)
             states.recording = mtm.recording = False
@@ -307,6 +331,7 @@ def run_bus_benchmark(
         "cpu_percent": cpu,
         "load_average": {"before": [round(v, 2) for v in load_before], "after": [round(v, 2) for v in load_after]},
         "cpus": os.cpu_count(),
+        "machine": machine_kind(),
         "ui_running": ui,
         "viewers": len(open_viewers) if ui else 0,
         "services": list(services),
@@ -342,6 +367,11 @@ def _sim_figures(before: dict[str, Any], after: dict[str, Any]) -> dict[str, Any
     }
 
 
+def _counted(states: list[GuidanceState], name: str) -> int | None:
+    """How much a cumulative count of the guidance state grew over the recording."""
+    return getattr(states[-1], name) - getattr(states[0], name) if states else None
+
+
 def _figures(states: list[GuidanceState], duration_s: float, nudges: int) -> dict[str, Any]:
     seqs = [s.seq for s in states]
     lost = int(sum(max(0, b - a - 1) for a, b in itertools.pairwise(seqs)))
@@ -358,7 +388,10 @@ def _figures(states: list[GuidanceState], duration_s: float, nudges: int) -> dic
         first, last = with_stats[0].stats, with_stats[-1].stats
         assert first is not None and last is not None
         misses, loops = last.deadline_misses - first.deadline_misses, last.loops - first.loops
-    faults = sum(1 for a, b in itertools.pairwise(states) if a.fault is None and b.fault is not None)
+    latched = sum(1 for a, b in itertools.pairwise(states) if not _latched(a) and _latched(b))
+    # While enabled: the operator wants the cue (not switched off) and both arms are up; a dropout, a latched fault
+    # or a missing target then count as time not engaged.
+    wanted = [s for s in states if s.fault_kind not in (FaultKind.OFF, FaultKind.WAITING, FaultKind.NOT_READY)]
     return {
         "duration_s": duration_s,
         "states_received": len(states),
@@ -371,9 +404,13 @@ def _figures(states: list[GuidanceState], duration_s: float, nudges: int) -> dic
         "missed_deadlines": misses,
         "missed_deadline_fraction": misses / loops if loops else None,
         "messages_lost": lost,
-        "faults_started": faults,
-        "fault_reasons": sorted({(s.fault or "")[:60] for s in states if s.fault})[:5],
+        "dropouts": _counted(states, "dropouts"),
+        "latched_faults": _counted(states, "latched_faults"),
+        "latched_faults_seen": latched,  # transitions into a latched fault among the states received here
+        "fault_kinds": dict(Counter(s.fault_kind for s in states if s.fault_kind)),
+        "fault_reasons": sorted({(s.fault or "")[:60] for s in states if _latched(s)})[:5],
         "engaged_fraction": sum(1 for s in states if s.enabled) / len(states) if states else 0.0,
+        "engaged_fraction_while_enabled": sum(1 for s in wanted if s.enabled) / len(wanted) if wanted else None,
         "needle_nudges": nudges,
         "targets": BUS_TARGETS,
     }

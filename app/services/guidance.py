@@ -2,166 +2,92 @@
 
 Start with ``python -m app.services.guidance [--connect tcp/127.0.0.1:7447] [--mode servo_jf|body/servo_cf]``
 (or ``needleguide service guidance``). The only publisher of commands to the master (``MTMR/servo_jf`` or
-``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``).
+``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``). Bus glue around three bus-free parts:
+:class:`app.control.guidance_machine.GuidanceMachine` (phases, the two-level watchdog, latches),
+:class:`app.control.guidance_cue.GuidanceCue` (eq. 18 and the capped, rate-limited cue) and
+:mod:`app.services.guidance_config` (the configuration on the bus).
 
 A period runs, in the loop's own thread, as soon as a new ``MTMR/measured_js`` arrives (its subscriber, on
 zenoh's network thread, stores it and wakes the loop: no timer between a state and its command); when none
 came for 1.5 periods of ``settings.guidance_rate_hz``, or the moment an input turns stale, the timer runs
 one (so a 100 Hz ROS stream still gets commands at the loop rate). Each period samples the newest inputs
-the subscribers stored — it never waits on a message or on the optimiser:
-``MTMR/measured_js`` (and ``MTMR/body/measured_cf`` as the hand wrench w_h if fresh), ``PSM1/measured_cp``,
-both arms' ``operating_state`` and the newest ``needleguide/optimiser/optimum``. The target is eq. (18):
-the optimum's ``T_psmbase_tip`` mapped to the MTM with the teleoperation scale and the coupling latched at
-engagement, p_c = p_mtm - R_c p_psm / scale (R_align = I), so the hand's position then maps to the PSM's
-position then, as the teleoperation's latch does. The registration R_c is ``settings.teleoperation_registration_xyzw``
-or, unset, R_mtm R_psm^T at the first coupling, kept for the process's life (a re-latch while the tool is
-not holding the orientation the master commands would otherwise turn every target; logged when it is 10 deg
-off). :class:`app.control.GuidanceController` computes the capped, rate-limited cue.
-
-States, each period:
-
-- waiting: MTM or PSM state never arrived (nothing is sent);
-- faulted: MTM or PSM state older than ``stale_periods`` periods of its expected rate after it had been
-  fresh: the cue drops to zero at once, ``MTMR/hold`` goes out once, nothing more is sent, and only a
-  ``guidance_enable`` with ``enabled: true`` received while the data is fresh again clears it (``MTMR/free``
-  then goes out and the coupling is latched anew); fresh data alone does not;
-- link too slow: the MTM state the period would use is older than ``SafetyLimits.max_input_age_s`` (50 ms) by
-  its header stamp against this host's wall clock (a delayed link, not a stopped one): latched as the watchdog
-  is (zero cue, ``MTMR/hold``, resumes only on ``guidance_enable``) with a ``link delay`` fault;
-- not ready: an arm is not ENABLED and homed (nothing is sent, the cue is zero);
-- off (``guidance_enable`` false), no feasible target, or an optimum older than ``OPTIMUM_MAX_AGE_S`` (the
-  optimiser died or hangs; it republishes every second): zero cue; in ``servo_jf`` mode the efforts still
-  compensate the arm (a free master), in ``body/servo_cf`` a zero wrench is sent;
-- engaged: the cue.
+the subscribers stored — it never waits on a message or on the optimiser: ``MTMR/measured_js`` (and
+``MTMR/body/measured_cf`` as the hand wrench if fresh), ``PSM1/measured_cp``, both arms' ``operating_state``
+and the newest ``needleguide/optimiser/optimum`` (eq. 18's target, no longer trusted once older than
+``OPTIMUM_MAX_AGE_S``). Liveliness: the optimiser's token vanishing, or the simulated driver's, latches a
+fault at once. A non-finite MTM state latches one too.
 
 The state goes out every period on ``needleguide/guidance/state`` with the loop's timing (``stats``:
 latency from the MTM sample's arrival to the command's publication; deadline misses, periods whose work
-ended more than a period after what started them; rejected inputs). The process runs real-time where
-permitted (:func:`app.services.runtime.place_process`) and collects garbage only between periods.
-``enabled`` is true while the cue is live or could be (engaged); ``fault`` says why not otherwise.
-Gains commands are checked by :func:`app.control.validate_gains`; a refused one is logged and counted
-(``gains_refused`` in the config) and the gains in use stay.
+ended more than a period after what started them; rejected inputs), ``fault_kind`` and the counts of
+dropouts and latched faults; every 20th one, and each change of enabled, fault kind or status at once, also
+on ``needleguide/guidance/view`` for displays. The process runs real-time where permitted
+(:func:`app.services.runtime.place_process`) and collects garbage only between periods.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import queue
 import sys
 import threading
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pydantic_core
 
 from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, WRENCH_STAMPED
 from app.bus.cdr_stream import joint_state_codec, joint_state_stream, wrench_codec, wrench_stream
 from app.bus.codec import FrameChecked
+from app.bus.errors import NonFiniteRejected
+from app.bus.guidance_stream import guidance_state_json
 from app.bus.messages import EmptyMsg, JointStateMsg, OperatingStateMsg, PoseMsg, Stamp, WrenchMsg
-from app.bus.schemas import (
-    CommandCodec,
-    ConfigValue,
-    Gains,
-    GuidanceEnable,
-    GuidanceState,
-    JsonCodec,
-    Optimum,
-    Payload,
-    Reset,
-)
+from app.bus.schemas import CommandCodec, Gains, GuidanceEnable, GuidanceState, JsonCodec, Optimum, Payload, Reset
 from app.bus.watchdog import FreshnessWatchdog, StreamSpec
-from app.control import (
-    CartesianImpedance,
-    EnergyTank,
-    GuidanceController,
-    GuidanceMode,
-    ImpedanceGains,
-    MasterSlaveMapping,
-    validate_gains,
+from app.control import CartesianImpedance, GuidanceMode
+from app.control.guidance_cue import CueOutput, CueSetting, GuidanceCue, SetGains, SetLimits, SetScale, SetTank, Target
+from app.control.guidance_machine import (
+    Decision,
+    Enable,
+    EnableOutcome,
+    FaultKind,
+    GuidanceMachine,
+    InputFault,
+    MachineCommand,
+    Observation,
+    Phase,
+    ResetCoupling,
+    WatchedStream,
 )
 from app.control.step_response import NOMINAL_Q_MTM_DEG
-from app.control.teleoperation import DEFAULT_ALIGNMENT_TOLERANCE_RAD, rotation_angle
 from app.errors import NeedleGuideError
-from app.kinematics.se3 import Array, make_transform, matrix_from_quaternion_xyzw
+from app.kinematics.se3 import make_transform, matrix_from_quaternion_xyzw
 from app.models import build_mtm_model, load_mtm
+from app.services.guidance_config import Applied, config_values, gains_command, set_config
 from app.services.runtime import GcPacer, Placement, ServiceContext, run_service
 from app.services.settings import Settings
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 
 __all__ = ["GuidanceLoop", "Target", "main"]
 
-DVRK_ROS_RATE_HZ = 100.0  # the real dVRK publishes its ROS topics at 100 Hz by default (DVRK-FACTS.md)
+DVRK_ROS_RATE_HZ = 100.0  # the dVRK publishes its ROS topics at 100 Hz by default (its console's publish rate)
 MTM_JOINTS = 7
 LOOP_JOIN_TIMEOUT_S = 2.0
 OPTIMUM_MAX_AGE_S = 3.0  # [s] three of the optimiser's 1 s republications missed: its target is no longer trusted
 TIMER_SLACK_PERIODS = 0.5  # [periods] late an MTM state may be before the timer runs a period without it
 # [s] idle a late period leaves before the next one. The loop runs SCHED_FIFO above the router that shares its
-# CPU (app.services.runtime): on a machine too slow for the period, back-to-back periods would keep that
-# router, and this process's own network threads, from ever running, and the MTM stream would stop reaching
-# the loop (seen on a 2-core machine ~3x slower than usual: the watchdog tripped 12 ms after every
-# re-enable). Late periods then cost deadline misses, which the loop counts, not the bus. The idle is at
-# least OVERRUN_IDLE_SHARE of the late period's own work: where a period costs more than the period, the
-# network threads must still drain the 1 kHz inputs, or they queue in the socket and the loop acts on ever
-# older states (seen: MTM states 0.3 -> 3.2 s old by their stamps within 20 s).
+# CPU (app.services.runtime): back-to-back late periods would keep that router, and this process's own network
+# threads, from running, and the MTM stream would stop reaching the loop. Late periods then cost deadline
+# misses, which the loop counts, not the bus. The idle is at least OVERRUN_IDLE_SHARE of the late period's own
+# work: where a period costs more than the period, the network threads must still drain the 1 kHz inputs, or
+# they queue in the socket and the loop acts on ever older states.
 OVERRUN_IDLE_S = 2e-4
 OVERRUN_IDLE_SHARE = 0.5
 STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the check is "older than", strictly)
-# Config the supervisor may set (app.dashboard.settings_form): the caps at most these hard ones, which the
-# dashboard also enforces; a real MTM renders a few newtons, and the guidance is a cue, not a restraint.
-HARD_CAPS = {"force_cap_N": 10.0, "torque_cap_Nm": 0.5}
-SETTABLE = frozenset({"passivity_tank", "teleoperation_scale", *HARD_CAPS})
-# [s] a config set waits this long for the loop to put it in force, so its reply (and any get after it) shows
-# the values in force; the loop takes queued commands every period, so only a stalled loop runs it out.
-CONFIG_APPLY_TIMEOUT_S = 1.0
 VIEW_RATE_HZ = 50.0  # needleguide/guidance/view: the state for displays (a 20 ms frame at most behind)
-
-
-def state_json(fields: dict[str, Any]) -> bytes:
-    """The JSON of a :class:`GuidanceState` with ``fields`` (its fields, in order, ``stats`` a dict of
-    :class:`LoopStats`'s), serialised by pydantic's core without building the models: two validated
-    models a period cost ~40 us on a slow machine against ~6 us for this, and every field comes from the
-    loop, typed and in range by construction.
-    What a decoder would refuse is never sent: numbers that are not finite, or negative where the schema
-    says non-negative, make the full model validate them, which raises the schema's error."""
-    stats = fields["stats"]
-    numbers = (*fields["wrench"], fields["stamp"], fields["force_cap_N"], fields["torque_cap_Nm"])
-    optional: tuple[float | None, ...] = (fields["distance_m"], fields["orientation_error_rad"], fields["energy_J"])
-    optional += (stats["latency_s"], stats["input_stamp"])
-    if not (
-        all(math.isfinite(v) for v in numbers)
-        and all(v is None or (math.isfinite(v) and v >= 0.0) for v in optional)
-        and stats["compute_s"] >= 0.0
-        and min(fields["force_cap_N"], fields["torque_cap_Nm"]) > 0.0
-        and len(fields["wrench"]) == 6
-    ):
-        return GuidanceState.model_validate(fields).model_dump_json().encode()  # raises for what is wrong
-    return pydantic_core.to_json(fields)
-
-
-def _bounded(name: str, value: ConfigValue, upper: float) -> float:
-    """A config number in (0, upper], else ValueError naming it."""
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if not 0.0 < value <= upper:
-        raise ValueError(f"{name} must be in (0, {upper:g}], got {value!r}")
-    return float(value)
-
-
-@dataclass(frozen=True)
-class Target:
-    """The guidance target from the newest optimum: the PSM tool pose of z*, or why there is none."""
-
-    T_psmbase_tip: Array | None
-    reason: str | None
-    z_star: tuple[float, float] | None = None
-    arrival_s: float = math.inf  # when its optimum arrived (monotonic [s]); +inf: never stale (tests, no optimum)
-
-
+DRIVER = "sim"  # the service whose liveliness is the robot driver's (the simulated dVRK)
+LoopCommand = MachineCommand | CueSetting | Applied
 NO_OPTIMUM = Target(None, "no optimum received yet")
 
 
@@ -176,32 +102,26 @@ def target_from_optimum(optimum: Optimum, arrival_s: float = math.inf) -> Target
     return Target(T, None, optimum.z_star, arrival_s)
 
 
-def cartesian_mass(law: CartesianImpedance, q_mtm: Array) -> Array:
-    """Diagonal of the arm's own Cartesian inertia (J M^-1 J^T)^-1 at q: what ``body/servo_cf`` acts on."""
-    import pinocchio as pin
+class _NanWatch:
+    """The MTM state's codec, telling the loop of every non-finite state it refuses (which latches a fault)."""
 
-    M = pin.crba(law.model, law.data, q_mtm)
-    M = np.triu(M) + np.triu(M, 1).T
-    J = law.kinematics.jacobian(q_mtm)
-    inv = J @ np.linalg.solve(M, J.T)
-    return np.asarray(np.diag(np.linalg.inv(inv + 1e-9 * np.eye(6))), dtype=float)
+    def __init__(self, codec: Any, on_nan: Any) -> None:
+        self.codec, self.on_nan = codec, on_nan
+        self.type_name, self.max_bytes, self.encoding = codec.type_name, codec.max_bytes, codec.encoding
 
+    def encode(self, message: JointStateMsg) -> bytes:
+        return bytes(self.codec.encode(message))
 
-@dataclass
-class _Output:
-    """What one period commanded."""
-
-    wrench_world: Array
-    status: str
-    efforts: Array | None = None  # servo_jf
-    wrench_body: Array | None = None  # body/servo_cf
-    energy_J: float | None = None
-    distance_m: float | None = None
-    orientation_error_rad: float | None = None
+    def decode(self, payload: bytes, *, key: str) -> JointStateMsg:
+        try:
+            return self.codec.decode(payload, key=key)
+        except NonFiniteRejected as exc:
+            self.on_nan(InputFault(FaultKind.NAN_INPUT, f"non-finite MTM state refused: {exc.reason}"[:400]))
+            raise
 
 
 class GuidanceLoop:
-    """State machine and per-period work of the guidance (module docstring)."""
+    """The guidance's bus wiring and per-period work (module docstring)."""
 
     def __init__(self, ctx: ServiceContext) -> None:
         from app.bus.session import SAFETY, SERVO, STATE, Latest, declare_publisher
@@ -209,32 +129,38 @@ class GuidanceLoop:
         self.ctx = ctx
         s = ctx.settings
         self.period_s = 1.0 / s.guidance_rate_hz
-        self.mode = GuidanceMode(s.guidance_mode)
-        self.scale = s.teleoperation_scale
+        mode = GuidanceMode(s.guidance_mode)
         desc = load_mtm()
         self.joint_names = tuple(j.name for j in desc.joints)
         self.q_nominal = np.radians(np.array(NOMINAL_Q_MTM_DEG))
-        self.limits = EPISODE_SAFETY
-        self.law = CartesianImpedance(build_mtm_model(desc), gains=EPISODE_GAINS, q_rest_mtm=self.q_nominal)
-        self.controller = GuidanceController(self.law, mode=self.mode, limits=self.limits, dt_s=self.period_s)
-        self.controller.warm_up(self.q_nominal)
+        law = CartesianImpedance(build_mtm_model(desc), gains=EPISODE_GAINS, q_rest_mtm=self.q_nominal)
+        self.cue = GuidanceCue(
+            law, mode=mode, limits=EPISODE_SAFETY, dt_s=self.period_s, scale=s.teleoperation_scale,
+            registration=s.teleoperation_registration(),
+        )  # fmt: skip
+        self.cue.controller.warm_up(self.q_nominal)
         robot, app = ctx.keys.robot, ctx.keys.app
         state_rate = s.state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
         psm_rate = s.psm_state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
-        self.watchdog = FreshnessWatchdog(
+        specs = [
+            StreamSpec(robot.mtm_measured_js, state_rate, s.stale_periods),
+            StreamSpec(robot.psm_measured_cp, psm_rate, s.stale_periods),
+        ]
+        self.watchdog = FreshnessWatchdog(specs)
+        self.machine = GuidanceMachine(
             [
-                StreamSpec(robot.mtm_measured_js, state_rate, s.stale_periods),
-                StreamSpec(robot.psm_measured_cp, psm_rate, s.stale_periods),
-            ]
+                WatchedStream(label, spec.name, spec.periods / spec.rate_hz)
+                for label, spec in zip(("MTM state", "PSM state"), specs, strict=True)
+            ],
+            max_link_delay_s=EPISODE_SAFETY.max_input_age_s,
         )
         self.hand_max_age_s = s.stale_periods / state_rate
-        # A period runs as soon as a new MTM state arrives (no timer between the sample and its command);
-        # without one for (1 + TIMER_SLACK_PERIODS) periods, or when a stream turns stale, the timer runs it.
         self._mtm_arrived = threading.Event()
         # The 1 kHz inputs as the simulated dVRK lays them out decode in place; any other layout (a real
         # dVRK's joint names) takes the general decoder, which accepts the same messages; a wrench in
         # another frame than the key's (RobotKeys.frame_of) is refused by both.
-        self.mtm_js_codec = joint_state_codec(self.joint_names)
+        self.commands: queue.SimpleQueue[LoopCommand] = queue.SimpleQueue()
+        self.mtm_js_codec = _NanWatch(joint_state_codec(self.joint_names), self.commands.put)
         self.mtm_cf_codec = wrench_codec(robot.frame_of("mtm_body_measured_cf"))
         self.mtm_js: Latest[JointStateMsg] = Latest(self.watchdog.monitor(robot.mtm_measured_js))
         self.psm_cp: Latest[PoseMsg] = Latest(self.watchdog.monitor(robot.psm_measured_cp))
@@ -242,10 +168,9 @@ class GuidanceLoop:
         self.mtm_ready: Latest[OperatingStateMsg] = Latest()
         self.psm_ready: Latest[OperatingStateMsg] = Latest()
         self.target = NO_OPTIMUM
-        self.commands: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
 
         # Fixed-layout encoders: rosbags' general serialiser costs ~0.1 ms a message, a tenth of the period.
-        if self.mode is GuidanceMode.JOINT_EFFORTS:
+        if mode is GuidanceMode.JOINT_EFFORTS:
             self.servo_pub: Any = declare_publisher(ctx.session, robot.mtm_servo_jf, JOINT_STATE, qos=SERVO)
             self.servo_stream = joint_state_stream(self.joint_names, position=False, velocity=False, effort=True)
         else:
@@ -256,87 +181,45 @@ class GuidanceLoop:
         self.state_pub = declare_publisher(ctx.session, app.guidance_state, JsonCodec(GuidanceState), qos=STATE)
         self.view_pub = declare_publisher(ctx.session, app.guidance_view, JsonCodec(GuidanceState), qos=STATE)
         self.view_every = max(1, round(1.0 / (self.period_s * VIEW_RATE_HZ)))
-        self._viewed: tuple[bool, bool, str] | None = None  # (enabled, faulted, status) last put on the view
+        self._viewed: tuple[bool, str | None, str] | None = None  # (enabled, fault kind, status) last viewed
         for pub in (self.servo_pub, self.hold_pub, self.free_pub, self.state_pub, self.view_pub):
             ctx.on_close(pub.close)
-
-        self.armed = True  # the operator wants guidance (guidance_enable); on at start
-        self.ever_fresh = False  # MTM and PSM state have been fresh since start
-        self.latched_fault: str | None = None
-        self.mapping: MasterSlaveMapping | None = None
-        self.registration: Array | None = ctx.settings.teleoperation_registration()  # R_c of eq. 18 (_couple)
-        self.couplings = 0  # times eq. (18) was latched
-        self.seq = 0
-        self.loops = 0
+        self.seq = self.loops = self.deadline_misses = 0
         self.input_stamp_s: float | None = None  # stamp of the MTM state the current period used
-        self.deadline_misses = 0
         self.input_periods = 0  # periods started by a new MTM state
         self.timer_periods = 0  # periods started by the timer (no new MTM state, or a stream turning stale)
         self.gc = GcPacer()
         self.placement: Placement | None = None
         self.gains_refused = 0
         self.last_gains_refusal = ""
-        self.enables_refused = 0
-        self.tank_on = False
 
     # ------------------------------------------------------------------ subscriptions (zenoh threads)
     def subscribe(self) -> None:
         from app.bus.session import declare_config, declare_subscriber, watch_alive
 
-        ctx, robot, app = self.ctx, self.ctx.keys.robot, self.ctx.keys.app
+        ctx, robot, app, c = self.ctx, self.ctx.keys.robot, self.ctx.keys.app, self.ctx.counters
         subs: list[Any] = [
-            declare_subscriber(
-                ctx.session,
-                robot.mtm_measured_js,
-                self.mtm_js_codec,
-                self._on_mtm_js,
-                counters=ctx.counters,
-                direct=True,
-            ),
-            declare_subscriber(
-                ctx.session,
-                robot.psm_measured_cp,
-                FrameChecked(POSE_STAMPED, robot.frame_of("psm_measured_cp")),
-                self.psm_cp.update,
-                counters=ctx.counters,
-            ),
-            declare_subscriber(
-                ctx.session,
-                robot.mtm_body_measured_cf,
-                self.mtm_cf_codec,
-                self.mtm_cf.update,
-                counters=ctx.counters,
-                direct=True,
-            ),
-            declare_subscriber(
-                ctx.session, robot.mtm_operating_state, OPERATING_STATE, self.mtm_ready.update, counters=ctx.counters
-            ),
-            declare_subscriber(
-                ctx.session, robot.psm_operating_state, OPERATING_STATE, self.psm_ready.update, counters=ctx.counters
-            ),
-            declare_subscriber(
-                ctx.session,
-                app.optimiser_optimum,
-                JsonCodec(Optimum),
-                lambda r: setattr(self, "target", target_from_optimum(r.message, r.arrival_s)),
-                counters=ctx.counters,
-            ),
-            declare_subscriber(
-                ctx.session,
-                app.commands_all,
-                CommandCodec(app),
-                lambda r: self._on_command(r.message),
-                counters=ctx.counters,
-            ),
-        ]
+            declare_subscriber(ctx.session, robot.mtm_measured_js, self.mtm_js_codec, self._on_mtm_js, counters=c,
+                               direct=True),
+            declare_subscriber(ctx.session, robot.psm_measured_cp,
+                               FrameChecked(POSE_STAMPED, robot.frame_of("psm_measured_cp")), self.psm_cp.update,
+                               counters=c),
+            declare_subscriber(ctx.session, robot.mtm_body_measured_cf, self.mtm_cf_codec, self.mtm_cf.update,
+                               counters=c, direct=True),
+            declare_subscriber(ctx.session, robot.mtm_operating_state, OPERATING_STATE, self.mtm_ready.update,
+                               counters=c),
+            declare_subscriber(ctx.session, robot.psm_operating_state, OPERATING_STATE, self.psm_ready.update,
+                               counters=c),
+            declare_subscriber(ctx.session, app.optimiser_optimum, JsonCodec(Optimum),
+                               lambda r: setattr(self, "target", target_from_optimum(r.message, r.arrival_s)),
+                               counters=c),
+            declare_subscriber(ctx.session, app.commands_all, CommandCodec(app), lambda r: self._on_command(r.message),
+                               counters=c),
+        ]  # fmt: skip
         config = declare_config(
-            ctx.session,
-            app,
-            "guidance",
-            get_values=self.config_values,
-            set_values=self._set_config,
-            counters=ctx.counters,
-        )
+            ctx.session, app, "guidance", get_values=lambda: config_values(self),
+            set_values=lambda values: set_config(self, values), counters=c,
+        )  # fmt: skip
         alive = watch_alive(ctx.session, app, self._on_alive, history=False)
         for sub in subs:
             ctx.on_close(sub.close)
@@ -344,12 +227,18 @@ class GuidanceLoop:
         ctx.on_close(alive.undeclare)
 
     def _on_alive(self, service: str, alive: bool) -> None:
-        """An optimiser whose liveliness token vanished (killed: its session's link closed) leaves no target at
-        once, rather than after ``OPTIMUM_MAX_AGE_S``: a restart that publishes within those 3 s would otherwise
-        hide the death. A frozen optimiser keeps its token for the lease; its target turns stale by age."""
-        if service == "optimiser" and not alive:
+        """A driver or optimiser whose liveliness token vanished (killed: its session's link closed) latches a
+        fault at once: for the optimiser, rather than after ``OPTIMUM_MAX_AGE_S`` (a restart that publishes
+        within those 3 s would otherwise hide the death). A frozen optimiser keeps its token for the lease; its
+        target turns stale by age."""
+        if alive:
+            return
+        if service == "optimiser":
             self.target = Target(None, "optimiser gone (its liveliness token vanished); waiting for its restart")
+            self.commands.put(InputFault(FaultKind.OPTIMISER_GONE, "optimiser gone: its liveliness token vanished"))
             self.ctx.log.warning("optimiser gone: no target until it publishes again")
+        elif service == DRIVER:
+            self.commands.put(InputFault(FaultKind.DRIVER_LOST, "driver lost: the sim's liveliness token vanished"))
 
     def _on_mtm_js(self, received: Any) -> None:
         m: JointStateMsg = received.message
@@ -365,152 +254,42 @@ class GuidanceLoop:
 
     def _on_command(self, message: Payload) -> None:
         if isinstance(message, Gains):
-            self._on_gains(message)
-        elif isinstance(message, GuidanceEnable | Reset):
-            self.commands.put((type(message).__name__, message))
-
-    def _on_gains(self, message: Gains) -> None:
-        key = self.ctx.keys.app.command("gains")
-        try:
-            gains = ImpedanceGains(
-                mass=np.array(message.mass), stiffness=np.array(message.stiffness), damping=np.array(message.damping)
-            )
-            apparent = None
-            if self.mode is GuidanceMode.CARTESIAN_WRENCH:
-                latest = self.mtm_js.get()
-                apparent = cartesian_mass(self.law, self.q_nominal if latest is None else latest.message.position)
-            validate_gains(gains, self.limits, dt_s=self.period_s, apparent_mass=apparent)
-        except NeedleGuideError as exc:
-            self.gains_refused += 1
-            self.last_gains_refusal = str(exc)[:500]
-            self.ctx.counters.reject(key, f"gains refused, the current gains stay: {exc}")
-            return
-        self.commands.put(("gains", gains))
-
-    def config_values(self) -> dict[str, ConfigValue]:
-        g = self.law.gains
-        return {
-            "mode": self.mode.value,
-            "rate_hz": 1.0 / self.period_s,
-            "teleoperation_scale": self.scale,
-            "stale_periods": self.ctx.settings.stale_periods,
-            "mass": [float(v) for v in g.mass],
-            "stiffness": [float(v) for v in g.stiffness],
-            "damping": [float(v) for v in g.damping],
-            "force_cap_N": self.limits.force_cap_N,
-            "torque_cap_Nm": self.limits.torque_cap_Nm,
-            "gains_refused": self.gains_refused,
-            "last_gains_refusal": self.last_gains_refusal,
-            "enables_refused": self.enables_refused,
-            "couplings": self.couplings,
-            "passivity_tank": self.tank_on,
-            "loops": self.loops,
-            "deadline_misses": self.deadline_misses,
-            "input_periods": self.input_periods,
-            "timer_periods": self.timer_periods,
-            "placement": "not applied" if self.placement is None else self.placement.describe(),
-            **self.gc.config_values(),
-        }
-
-    def _set_config(self, values: Mapping[str, ConfigValue]) -> dict[str, ConfigValue]:
-        """Settable: ``passivity_tank`` (bool), ``force_cap_N`` / ``torque_cap_Nm`` (positive, at most the
-        hard caps, and the gains in force must stay valid under them), ``teleoperation_scale`` (0, 1], which
-        must match the arm's (eq. 18 is latched again at the next period). All checked before any applies; the
-        reply comes once the loop has put them in force (its next period), so it and any get after it show them."""
-        unknown = sorted(set(values) - SETTABLE)
-        if unknown:
-            raise ValueError(f"cannot set {unknown} here; settable: {sorted(SETTABLE)} (gains: command/gains)")
-        if "passivity_tank" in values and not isinstance(values["passivity_tank"], bool):
-            raise ValueError("passivity_tank must be true or false")
-        caps = {k: _bounded(k, values[k], HARD_CAPS[k]) for k in HARD_CAPS if k in values}
-        limits = dataclasses.replace(self.limits, **caps) if caps else None
-        if limits is not None:
-            try:
-                validate_gains(self.law.gains, limits, dt_s=self.period_s)
-            except NeedleGuideError as exc:
-                raise ValueError(f"the gains in force do not fit those caps: {exc}") from exc
-        scale = (
-            _bounded("teleoperation_scale", values["teleoperation_scale"], 1.0)
-            if "teleoperation_scale" in values
-            else None
-        )
-        if "passivity_tank" in values:
-            self.commands.put(("tank", values["passivity_tank"]))
-        if limits is not None:
-            self.commands.put(("limits", limits))
-        if scale is not None:
-            self.commands.put(("scale", scale))
-        applied = threading.Event()
-        self.commands.put(("applied", applied))  # set by the loop once everything queued before it is in force
-        if applied.wait(CONFIG_APPLY_TIMEOUT_S):
-            return self.config_values()
-        self.ctx.log.warning("config %s queued, not yet in force after %.1f s", dict(values), CONFIG_APPLY_TIMEOUT_S)
-        return {**self.config_values(), **values}
+            command = gains_command(self, message)
+            if command is not None:
+                self.commands.put(command)
+        elif isinstance(message, GuidanceEnable):
+            self.commands.put(Enable(message.enabled))
+        elif isinstance(message, Reset):
+            self.commands.put(ResetCoupling())
 
     # ------------------------------------------------------------------ commands (loop thread)
+    def _ages(self, now_s: float) -> tuple[float, ...]:
+        return tuple(self.watchdog.monitor(s.key).age_s(now_s) for s in self.machine.streams)
+
     def _apply_commands(self, now_s: float) -> None:
         while True:
             try:
-                kind, item = self.commands.get_nowait()
+                command = self.commands.get_nowait()
             except queue.Empty:
                 return
-            if kind == "gains":
-                self.law.gains = item
-                self.ctx.log.info(
-                    "gains now mass %s, stiffness %s, damping %s", item.mass, item.stiffness, item.damping
-                )
-            elif kind == "tank":
-                self.tank_on = bool(item)
-                self.controller.tank = EnergyTank() if self.tank_on else None
-            elif kind == "limits":
-                self.limits = self.controller.safety.limits = item
-                self.ctx.log.info("caps now %.3g N, %.3g N·m", item.force_cap_N, item.torque_cap_Nm)
-            elif kind == "scale":
-                self.scale, self.mapping = float(item), None  # eq. 18 latched again with the new scale
-                self.ctx.log.info("teleoperation scale now %.3g", self.scale)
-            elif kind == "applied":
-                item.set()
-            elif isinstance(item, GuidanceEnable):
-                self._on_enable(item.enabled, now_s)
-            elif isinstance(item, Reset):
-                self.mapping = None  # re-latched at the next period
-                self.controller.safety.reset()
+            if isinstance(command, Applied):
+                command.done.set()
+            elif isinstance(command, SetGains | SetTank | SetLimits | SetScale):
+                self.cue.apply(command)
+                self.ctx.log.info("in force: %s", command)
+            else:
+                self._on_outcome(self.machine.command(command, self._ages(now_s)))
 
-    def _on_enable(self, enabled: bool, now_s: float) -> None:
-        if not enabled:
-            self.armed, self.mapping = False, None
-            return
-        if self.latched_fault is not None:
-            stale = self.watchdog.stale(now_s)
-            if stale:
-                self.enables_refused += 1
-                self.ctx.log.warning("re-enable refused: %s still stale; the fault stays", ", ".join(stale))
-                return
-            self.ctx.log.info("re-enabled after: %s", self.latched_fault)
-            self.latched_fault = None
+    def _on_outcome(self, outcome: EnableOutcome | None) -> None:
+        if outcome is EnableOutcome.REFUSED:
+            self.ctx.log.warning("re-enable refused: an input is still stale; the fault stays")
+        elif outcome is EnableOutcome.CLEARED:
+            self.ctx.log.info("re-enabled after a latched fault")
             self.free_pub.put(EmptyMsg())
-        self.armed, self.mapping = True, None
-        self.controller.safety.reset()
+        if outcome is not None and outcome is not EnableOutcome.REFUSED:
+            self.cue.controller.safety.reset()
 
     # ------------------------------------------------------------------ one period
-    def _trip(self, stale: tuple[str, ...], now_s: float) -> None:
-        ages = ", ".join(f"{n} {1e3 * self.watchdog.monitor(n).age_s(now_s):.1f} ms" for n in stale)
-        last = [self.ctx.counters.get(n).last_reason for n in stale]
-        why = "; last rejection: " + str(last[0]) if last and last[0] else ""
-        self.latched_fault = f"watchdog: stale {ages} (limit {self.ctx.settings.stale_periods} periods){why}"
-        self.mapping = None
-        self.controller.safety.reset()
-        self.hold_pub.put(EmptyMsg())
-        self.ctx.log.error("%s; MTM told to hold, guidance_enable resumes", self.latched_fault)
-
-    def _trip_link(self, delay_s: float) -> None:
-        limit = self.limits.max_input_age_s
-        self.latched_fault = f"link delay: MTM state {1e3 * delay_s:.0f} ms old by its stamp (limit {1e3 * limit:g} ms)"
-        self.mapping = None
-        self.controller.safety.reset()
-        self.hold_pub.put(EmptyMsg())
-        self.ctx.log.error("%s; MTM told to hold, guidance_enable resumes", self.latched_fault)
-
     def _current_target(self, now_s: float) -> Target:
         """The newest optimum's target, or none once it is older than ``OPTIMUM_MAX_AGE_S``."""
         target = self.target  # read once: the optimum callback may replace it at any time
@@ -529,106 +308,65 @@ class GuidanceLoop:
                 return f"{name} not ready ({got.message.state}, homed={got.message.is_homed})"
         return None
 
-    def _compensation_only(self, q: Array, qd: Array, w_h: Array | None) -> _Output:
-        """Zero cue; in effort mode the law still renders the master free (gravity and friction compensated)."""
-        self.controller.safety.reset()
-        if self.mode is GuidanceMode.CARTESIAN_WRENCH:
-            return _Output(np.zeros(6), "ok", wrench_body=np.zeros(6))
-        T_tip = self.law.kinematics.tip_pose(q)
-        step = self.law.joint_efforts(q, qd, T_tip, wrench_guidance_world=np.zeros(6), wrench_hand_world=w_h)
-        return _Output(np.zeros(6), "ok", efforts=step.efforts_mtm_Nm)
-
-    def _hand_wrench(self, now_s: float) -> Array | None:
+    def _hand_wrench(self, now_s: float) -> Any:
         got = self.mtm_cf.get()
         if got is None or now_s - got.arrival_s > self.hand_max_age_s:
             return None
         return got.message.as_vector()
 
-    def _hand_world(self, w_body: Array | None, T_tip: Array) -> Array | None:
-        if w_body is None:
-            return None
-        R = T_tip[:3, :3]
-        return np.concatenate((R @ w_body[:3], R @ w_body[3:]))
+    def _latched(self, decision: Decision) -> None:
+        self.cue.mapping = None
+        self.cue.controller.safety.reset()
+        self.hold_pub.put(EmptyMsg())
+        self.ctx.log.error("%s; MTM told to hold, guidance_enable resumes", decision.fault)
 
-    def _engaged(self, target: Target, q: Array, qd: Array, arrival_s: float, now_s: float) -> _Output:
-        T_tip = self.law.kinematics.tip_pose(q)
-        w_h = self._hand_world(self._hand_wrench(now_s), T_tip)
-        if target.T_psmbase_tip is None or self.mapping is None:
-            return self._compensation_only(q, qd, w_h)
-        T_goal = self.mapping.mtm_from_psm(target.T_psmbase_tip)
-        cmd = self.controller.update(
-            q_mtm=q, qd_mtm=qd, state_stamp_s=arrival_s, T_base_target=T_goal,
-            target_stamp_s=now_s, now_s=now_s, wrench_hand_world=w_h,
-        )  # fmt: skip
-        return _Output(
-            cmd.wrench_tip_world,
-            cmd.status.value,
-            efforts=cmd.efforts_mtm_Nm,
-            wrench_body=cmd.wrench_tip_body,
-            energy_J=cmd.tank_energy_J,
-            distance_m=float(np.linalg.norm(T_tip[:3, 3] - T_goal[:3, 3])),
-            orientation_error_rad=rotation_angle(T_tip[:3, :3] @ T_goal[:3, :3].T),
-        )
-
-    def step(self, now_s: float) -> tuple[_Output | None, str | None, float | None]:
-        """Decide and compute one period: (output or None if nothing may be sent, fault, MTM arrival)."""
-        self._apply_commands(now_s)
-        if self.latched_fault is not None:
-            return None, self.latched_fault, None
-        stale = self.watchdog.stale(now_s)
-        if stale:
-            if self.ever_fresh:
-                self._trip(stale, now_s)
-                return None, self.latched_fault, None
-            return None, "waiting for " + ", ".join(stale), None
-        self.ever_fresh = True
-        mtm, psm = self.mtm_js.get(), self.psm_cp.get()
-        if mtm is None or psm is None:  # cannot be fresh without a sample; kept for the type checker
-            return None, "waiting for MTM and PSM state", None
-        not_ready = self._not_ready()
-        if not_ready is not None:
-            self.mapping = None
-            return None, not_ready, None
-        self.input_stamp_s = mtm.message.stamp.to_seconds()
-        delay_s = time.time() - self.input_stamp_s
-        if delay_s > self.limits.max_input_age_s:
-            self._trip_link(delay_s)
-            return None, self.latched_fault, None
-        q = mtm.message.position
-        qd = mtm.message.velocity if mtm.message.velocity.size else np.zeros(MTM_JOINTS)
-        if not self.armed:
-            out = self._compensation_only(q, qd, None)
-            return out, "guidance off (send guidance_enable to switch it on)", mtm.arrival_s
-        if self.mapping is None:
-            self._couple(self.law.kinematics.tip_pose(q), psm.message.to_transform())
-        target = self._current_target(now_s)
-        out = self._engaged(target, q, qd, mtm.arrival_s, now_s)
-        fault = None if target.T_psmbase_tip is not None and self.mapping is not None else f"no target: {target.reason}"
-        return out, fault, mtm.arrival_s
-
-    def _couple(self, T_mtm: Array, T_psm: Array) -> None:
-        """Latch eq. (18) where the arms are now, through the registration: the configured one, else the one
-        learned at the first coupling (at start the PSM holds the orientation the MTM commands). Re-learning
-        R_c at every re-latch would bake whatever orientation the PSM failed to follow then (a wrist at its
-        limit, a lagging tool) into the rotation that also maps every position: the hand would then be pulled
-        to a pose that does not command z*."""
-        learned = self.registration is None
-        self.mapping = MasterSlaveMapping.latched(T_mtm, T_psm, self.scale, self.registration)
-        self.registration = self.mapping.R_mtmbase_psmbase
-        self.couplings += 1
-        if learned:
+    def _couple(self, q: Any, T_psm: Any) -> None:
+        first = self.cue.registration is None
+        off = self.cue.couple(q, T_psm)
+        if first:
             self.ctx.log.info("registration R_c learned at the first coupling")
-            return
-        off = rotation_angle(self.mapping.mtm_from_psm(T_psm)[:3, :3].T @ T_mtm[:3, :3])
-        if off > DEFAULT_ALIGNMENT_TOLERANCE_RAD:  # beyond it the teleoperation would not even follow
+        elif off is not None:  # beyond the alignment tolerance the teleoperation would not even follow
             self.ctx.log.warning(
                 "coupled again with the PSM %.1f deg from the orientation the MTM commands (teleoperation "
-                "aligns within 10 deg): the cue pulls to where z* would be once it follows",
-                math.degrees(off),
-            )
+                "aligns within 10 deg): the cue pulls to where z* would be once it follows", math.degrees(off),
+            )  # fmt: skip
 
-    def _send(self, out: _Output) -> None:
-        if self.mode is GuidanceMode.JOINT_EFFORTS:
+    def step(self, now_s: float) -> tuple[CueOutput | None, Decision, float | None]:
+        """Decide and compute one period: (output or None if nothing may be sent, decision, MTM arrival)."""
+        self._apply_commands(now_s)
+        mtm, psm = self.mtm_js.get(), self.psm_cp.get()
+        self.input_stamp_s = None if mtm is None else mtm.message.stamp.to_seconds()
+        target = self._current_target(now_s)
+        seen = Observation(
+            self._ages(now_s),
+            not_ready=self._not_ready(),
+            link_delay_s=None if self.input_stamp_s is None else time.time() - self.input_stamp_s,
+            target_reason=target.reason if target.T_psmbase_tip is None else None,
+        )
+        decision = self.machine.decide(seen)
+        if decision.hold:
+            self._latched(decision)
+        if self.machine.couple_again:
+            self.cue.mapping, self.machine.couple_again = None, False
+        if not decision.phase.sends or mtm is None or psm is None:
+            return None, decision, None
+        q = mtm.message.position
+        qd = mtm.message.velocity if mtm.message.velocity.size else np.zeros(MTM_JOINTS)
+        if decision.phase is Phase.DROPOUT:  # the newest state is a few periods old: zero cue, arm compensated
+            self.input_stamp_s = None
+            return self.cue.zero(q, qd), decision, None
+        if decision.phase is Phase.OFF:
+            return self.cue.zero(q, qd), decision, mtm.arrival_s
+        if self.cue.mapping is None:
+            self._couple(q, psm.message.to_transform())
+        out = self.cue.cue(
+            target.T_psmbase_tip, q, qd, state_arrival_s=mtm.arrival_s, now_s=now_s,
+            wrench_hand_body=self._hand_wrench(now_s),
+        )  # fmt: skip
+        return out, decision, mtm.arrival_s
+
+    def _send(self, out: CueOutput) -> None:
+        if self.cue.mode is GuidanceMode.JOINT_EFFORTS:
             if out.efforts is None:
                 return
             values = out.efforts
@@ -636,29 +374,39 @@ class GuidanceLoop:
             values = np.zeros(6) if out.wrench_body is None else out.wrench_body
         self.servo_pub.put_bytes(self.servo_stream.encode(Stamp.now(), values))
 
-    def _publish_state(self, out: _Output | None, fault: str | None, stats: dict[str, Any]) -> None:
-        """The period's :class:`GuidanceState` (:func:`state_json`) on ``guidance/state``; every ``view_every``-th
-        one (``VIEW_RATE_HZ``), and any whose enabled, fault presence or status changed, also on ``guidance/view``."""
-        status = "stale_input" if out is None and self.latched_fault else (out.status if out else "ok")
-        enabled = out is not None and fault is None
+    def _publish_state(self, out: CueOutput | None, decision: Decision, stats: dict[str, Any]) -> None:
+        """The period's :class:`GuidanceState` on ``guidance/state``; every ``view_every``-th one
+        (``VIEW_RATE_HZ``), and any whose enabled, fault kind or status changed, also on ``guidance/view``."""
+        if decision.fault_kind is FaultKind.NAN_INPUT:
+            status = "nan_input"
+        elif decision.phase in (Phase.LATCHED, Phase.DROPOUT):
+            status = "stale_input"
+        else:
+            status = out.status if out else "ok"
+        enabled = out is not None and decision.fault is None
+        kind = None if decision.fault_kind is None else decision.fault_kind.value
+        limits = self.cue.limits
         fields = {
             "stamp": time.time(),
             "seq": self.seq,
             "enabled": enabled,
-            "fault": None if fault is None else fault[:500],
+            "fault": None if decision.fault is None else decision.fault[:500],
+            "fault_kind": kind,
+            "dropouts": self.machine.dropouts,
+            "latched_faults": self.machine.latched_faults,
             "wrench": (0.0,) * 6 if out is None else tuple(out.wrench_world.tolist()),
             "distance_m": None if out is None else out.distance_m,
             "orientation_error_rad": None if out is None else out.orientation_error_rad,
             "energy_J": None if out is None or out.energy_J is None else max(0.0, out.energy_J),
             "status": status,
-            "force_cap_N": self.limits.force_cap_N,
-            "torque_cap_Nm": self.limits.torque_cap_Nm,
-            "mode": self.mode.value,
+            "force_cap_N": limits.force_cap_N,
+            "torque_cap_Nm": limits.torque_cap_Nm,
+            "mode": self.cue.mode.value,
             "stats": stats,
         }
-        payload = state_json(fields)
+        payload = guidance_state_json(fields)
         self.state_pub.put_bytes(payload)
-        shown = (enabled, fault is not None, status)
+        shown = (enabled, kind, status)
         if self.seq % self.view_every == 0 or shown != self._viewed:
             self.view_pub.put_bytes(payload)
             self._viewed = shown
@@ -667,17 +415,18 @@ class GuidanceLoop:
     def period(self, now_s: float) -> None:
         """Everything of one period: decide, command the master, publish the state."""
         latency = None
-        self.input_stamp_s = None
         try:
-            out, fault, arrival_s = self.step(now_s)
+            out, decision, arrival_s = self.step(now_s)
             if out is not None:
                 self._send(out)
                 if arrival_s is not None:
                     latency = max(0.0, time.monotonic() - arrival_s)
-        except NeedleGuideError as exc:  # bad numbers in an accepted message: zero cue, keep running
+        except NeedleGuideError as exc:  # bad numbers in an accepted message: zero cue, latched next period
             self.ctx.counters.reject(self.ctx.keys.robot.mtm_measured_js, f"guidance could not use the input: {exc}")
-            self.controller.safety.reset()
-            out, fault = None, f"input refused: {exc}"
+            self.cue.controller.safety.reset()
+            why = f"input refused: {exc}"[:400]
+            self.machine.command(InputFault(FaultKind.NAN_INPUT, why), ())
+            out, decision = None, Decision(Phase.LATCHED, FaultKind.NAN_INPUT, why)
         stats = {  # LoopStats's fields
             "latency_s": latency,
             "compute_s": max(0.0, time.monotonic() - now_s),
@@ -686,7 +435,7 @@ class GuidanceLoop:
             "rejected": self.ctx.counters.total_rejected(),
             "input_stamp": self.input_stamp_s if out is not None else None,
         }
-        self._publish_state(out, fault, stats)
+        self._publish_state(out, decision, stats)
 
     def _next_timer_s(self, start_s: float) -> float:
         """When the timer runs the next period if no MTM state arrives first (monotonic [s]).

@@ -12,18 +12,19 @@ CAP = 3.0
 
 
 def _state(
-    seq: int, stamp: float, *, force: float, input_stamp: float | None, fault: str | None = None
+    seq: int, stamp: float, *, force: float, input_stamp: float | None, kind: str | None = None
 ) -> GuidanceState:
     stats = LoopStats(latency_s=None, compute_s=0.0, loops=seq, deadline_misses=0, rejected=0, input_stamp=input_stamp)
     return GuidanceState(
-        stamp=stamp, seq=seq, enabled=fault is None, fault=fault, wrench=(force, 0.0, 0.0, 0.0, 0.0, 0.0),
+        stamp=stamp, seq=seq, enabled=kind is None, fault=None if kind is None else f"test: {kind}", fault_kind=kind,
+        wrench=(force, 0.0, 0.0, 0.0, 0.0, 0.0),
         distance_m=0.01, force_cap_N=CAP, torque_cap_Nm=0.1, stats=stats,
     )  # fmt: skip
 
 
 def _stream(last_sample_s: float, trip_after_periods: int, *, lost: tuple[int, ...] = ()) -> list[GuidanceState]:
     """1 kHz states using samples stamped each period until ``last_sample_s``, then the same sample, then a
-    watchdog zero-cue state ``trip_after_periods`` periods after the last sample."""
+    dropout's zero-cue state ``trip_after_periods`` periods after the last sample."""
     states, seq = [], 0
     t = last_sample_s - 0.010
     while t <= last_sample_s + 1e-9:
@@ -38,7 +39,7 @@ def _stream(last_sample_s: float, trip_after_periods: int, *, lost: tuple[int, .
             last_sample_s + trip_after_periods * 1e-3 + 0.0003,
             force=0.0,
             input_stamp=None,
-            fault="watchdog: stale",
+            kind="dropout",
         )
     )
     return [s for s in states if s.seq not in lost]

@@ -174,4 +174,10 @@ def test_guidance_text_says_pulling_off_or_the_fault() -> None:
     assert guidance_text(base.model_copy(update={"enabled": False})) == "**Guidance off**"
     faulted = guidance_text(base.model_copy(update={"enabled": False, "fault": "no target: optimum stale 3.0 s"}))
     assert faulted.startswith("**Guidance fault:** no target: optimum stale 3.0 s")
+    gap = base.model_copy(
+        update={"enabled": False, "fault": "input gap: MTMR/measured_js 3.2 ms", "fault_kind": "dropout"}
+    )
+    assert guidance_text(gap).startswith("**Guidance: input gap**") and "fault" not in guidance_text(gap)
+    waiting = base.model_copy(update={"enabled": False, "fault": "waiting for MTM state", "fault_kind": "waiting"})
+    assert guidance_text(waiting) == "**Guidance:** waiting for MTM state"
     assert "no state" in guidance_text(None)

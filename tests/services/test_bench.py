@@ -22,12 +22,15 @@ from app.services.bench import _figures, _HeaderStamp, _stream_figures
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _state(seq: int, stamp: float, input_stamp: float | None, *, fault: str | None = None) -> GuidanceState:
+def _state(
+    seq: int, stamp: float, input_stamp: float | None, *, kind: str | None = None, dropouts: int = 0, latched: int = 0
+) -> GuidanceState:
     stats = LoopStats(latency_s=1e-4, compute_s=2e-4, loops=seq, deadline_misses=seq // 4, rejected=0,
                       input_stamp=input_stamp)  # fmt: skip
     return GuidanceState(
-        stamp=stamp, seq=seq, enabled=fault is None, fault=fault, wrench=(0.0,) * 6, distance_m=0.01,
-        force_cap_N=3.0, torque_cap_Nm=0.1, stats=stats,
+        stamp=stamp, seq=seq, enabled=kind is None, fault=None if kind is None else f"test: {kind}", fault_kind=kind,
+        dropouts=dropouts, latched_faults=latched, wrench=(0.0,) * 6, distance_m=0.01, force_cap_N=3.0,
+        torque_cap_Nm=0.1, stats=stats,
     )  # fmt: skip
 
 
@@ -43,15 +46,29 @@ def test_latency_counts_each_mtm_state_once_at_its_first_command() -> None:
         _state(0, 100.0010, 100.0000),
         _state(1, 100.0020, 100.0000),  # a timer period reusing the same MTM state: not a second latency
         _state(2, 100.0031, 100.0025),
-        _state(5, 100.0060, None, fault="watchdog: stale"),  # seq 3 and 4 lost
+        _state(5, 100.0060, None, kind="watchdog", latched=1),  # seq 3 and 4 lost
     ]
     figures = _figures(states, duration_s=1.0, nudges=0)
     latency = figures["latency_mtm_state_to_command_s"]
     assert latency["count"] == 2 and figures["mtm_states_commanded"] == 2
     assert latency["max"] == pytest.approx(0.0010) and latency["p50"] == pytest.approx(0.0008)
-    assert figures["messages_lost"] == 2 and figures["faults_started"] == 1
+    assert figures["messages_lost"] == 2 and figures["latched_faults"] == 1 and figures["latched_faults_seen"] == 1
     assert figures["missed_deadlines"] == 1 and figures["loop_periods"] == 5
     assert figures["engaged_fraction"] == pytest.approx(0.75)
+
+
+def test_dropouts_and_latches_are_counted_apart_and_engagement_only_while_enabled() -> None:
+    states = [
+        _state(0, 1.000, 0.999, dropouts=4),
+        _state(1, 1.001, None, kind="dropout", dropouts=5),  # a short gap: not engaged, not latched
+        _state(2, 1.002, 1.001, dropouts=5),
+        _state(3, 1.003, None, kind="off", dropouts=5),  # switched off: not counted against engagement
+        _state(4, 1.004, None, kind="off", dropouts=5),
+    ]
+    figures = _figures(states, duration_s=1.0, nudges=0)
+    assert figures["dropouts"] == 1 and figures["latched_faults"] == 0 and figures["latched_faults_seen"] == 0
+    assert figures["engaged_fraction_while_enabled"] == pytest.approx(2 / 3)
+    assert figures["fault_kinds"] == {"dropout": 1, "off": 2}
 
 
 def test_stream_gaps_come_from_the_stamps() -> None:
@@ -76,3 +93,6 @@ def test_a_short_run_with_the_ui_prints_every_figure() -> None:
         assert set(out[figure]) == {"p50", "p99", "p999", "max", "count"}
     assert out["placement"]["guidance"] and out["placement"]["sim"] and out["placement"]["router"]
     assert out["targets"]["latency_p99_s"] == 2e-3
+    assert out["dropouts"] >= 0 and out["latched_faults"] >= 0 and out["engaged_fraction_while_enabled"] is not None
+    assert out["machine"]["cpu_model"] and out["machine"]["cpus"] >= 1
+    assert len(out["load_average"]["before"]) == 3 and len(out["load_average"]["after"]) == 3

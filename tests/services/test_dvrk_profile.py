@@ -18,6 +18,7 @@ import zenoh
 
 from app.bus.cdr import typestore
 from app.bus.schemas import GuidanceState, JsonCodec, Optimum
+from app.control.guidance_machine import FaultKind
 from app.grasp import GraspProblem
 from app.kinematics.se3 import quaternion_xyzw_from_matrix
 from app.models import build_mtm_model, load_mtm
@@ -148,10 +149,10 @@ def test_no_guidance_while_the_master_is_not_enabled_and_homed(dvrk_system: Head
         state = dvrk_system.wait_for(
             dvrk_system.keys.app.guidance_state,
             JsonCodec(GuidanceState),
-            lambda m: "homed=False" in (m.fault or ""),
+            lambda m: m.fault_kind == FaultKind.NOT_READY and "homed=False" in (m.fault or ""),
             20.0,
         )
-        assert state.fault is not None and state.fault.startswith("MTM not ready (ENABLED")
+        assert state.fault_kind == FaultKind.NOT_READY and state.fault is not None and "MTM" in state.fault
         assert np.allclose(state.wrench, 0.0)
         bridge.homed = True
         bridge.mtm_state = "DISABLED"

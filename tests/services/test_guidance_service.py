@@ -49,6 +49,7 @@ from app.bus.session import (
     wait_for_queryable,
 )
 from app.control import CartesianImpedance, MasterSlaveMapping
+from app.control.guidance_machine import DVRK_HARDWARE_WATCHDOG_S, FaultKind
 from app.control.step_response import NOMINAL_Q_MTM_DEG
 from app.kinematics.se3 import make_transform
 from app.models import build_mtm_model, load_mtm
@@ -211,6 +212,12 @@ def _player_main(endpoint: str) -> None:
             if command == "hold":
                 print("hold", holds[-1], flush=True)
                 continue
+            if command.startswith("gap "):  # the MTM stream stopped for this many milliseconds, then on again
+                player.mode = "stop"
+                time.sleep(float(command.split()[1]) / 1e3)
+                player.mode = "good"
+                print("gap", player.last_mtm_put_s, flush=True)
+                continue
             if command.startswith("psm_yaw "):  # the PSM reported turned about its base z by this many degrees
                 player.set_psm_yaw(math.radians(float(command.split()[1])))
                 time.sleep(3 * PERIOD_S)
@@ -361,7 +368,7 @@ def test_a_target_away_from_the_hand_gives_the_capped_cue_and_eq20_efforts(rig: 
     expected = rig.law.joint_efforts(Q_MTM, np.zeros(7), T_goal, wrench_guidance_world=wrench).efforts_mtm_Nm
     assert expected is not None
     # The arm holds still, so every engaged period commands the same efforts; a period the loaded machine
-    # lost to a watchdog trip sends compensation only. Some effort message must be eq. (20) exactly.
+    # lost to an input gap sends compensation only. Some effort message must be eq. (20) exactly.
     _, effort_msg = rig.efforts.wait_for(
         lambda m: bool(np.allclose(m.effort, expected, atol=1e-6)), after=max(0, len(rig.efforts) - 50)
     )
@@ -422,19 +429,23 @@ def test_the_state_carries_its_loop_timing(rig: Rig) -> None:
 
 
 def _watchdog(state: GuidanceState) -> bool:
-    return state.fault is not None and state.fault.startswith("watchdog")
+    return state.fault_kind == FaultKind.WATCHDOG
+
+
+def _latched(state: GuidanceState) -> bool:
+    return state.fault_kind is not None and FaultKind(state.fault_kind).latched
 
 
 ATTEMPTS = 8  # a loaded machine may trip the watchdog on its own before the test's action; then retry
 
 
-def _shown(state: GuidanceState) -> tuple[bool, bool, str]:
-    return state.enabled, state.fault is not None, state.status
+def _shown(state: GuidanceState) -> tuple[bool, str | None, str]:
+    return state.enabled, state.fault_kind, state.status
 
 
 def test_displays_get_every_twentieth_state_and_each_change_at_once(rig: Rig) -> None:
     """``guidance/view`` carries the state at 50 Hz (every 20th period of the 1 kHz loop) for the dashboard
-    and the front door, and any state whose enabled, fault presence or status differs from the last shown."""
+    and the front door, and any state whose enabled, fault kind or status differs from the last shown."""
     rig.engage()
     s0, v0 = len(rig.states), len(rig.views)
     rig.states.wait_for(lambda s: True, after=s0 + 400)
@@ -449,27 +460,33 @@ def test_displays_get_every_twentieth_state_and_each_change_at_once(rig: Rig) ->
     assert len(views) < len(states) / 5  # a display rate, not the loop's
 
 
-def test_a_stopped_mtm_stream_trips_the_watchdog_and_only_re_enable_resumes(rig: Rig) -> None:
+def test_a_stopped_mtm_stream_zeroes_the_cue_within_3_periods_latches_beyond_30_ms_and_only_re_enable_resumes(
+    rig: Rig,
+) -> None:
     for _ in range(ATTEMPTS):
         rig.engage()
         holds_before, states_before = len(rig.holds), len(rig.states)
         t_last = rig.player.set("stop")
         rig.holds.wait_for(lambda m: True, after=holds_before)
+        t_zero, zero = rig.states.wait_for(lambda s: not s.enabled and _zero(s), after=states_before)
         t_fault, faulted = rig.states.wait_for(lambda s: _watchdog(s) and _zero(s), after=states_before)
         t_hold = rig.player.last_hold()  # the hold as the arm received it (this process decodes 2 kHz)
-        if t_hold > t_last:  # not a trip of its own before the stream stopped
+        if t_hold > t_last and zero.fault_kind == FaultKind.DROPOUT:  # not a trip of its own before the stop
             break
         rig.player.set("good")
     else:
         raise AssertionError("the watchdog kept tripping before the stream was stopped")
-    trip_s, hold_s = t_fault - t_last, t_hold - t_last
+    zero_s, trip_s, hold_s = t_zero - t_last, t_fault - t_last, t_hold - t_last
     print(
-        f"\nwatchdog: last MTM sample -> zero-cue state {1e3 * trip_s:.1f} ms, -> hold at the arm {1e3 * hold_s:.1f} ms"
+        f"\nwatchdog: last MTM sample -> zero-cue state {1e3 * zero_s:.1f} ms, -> latched state {1e3 * trip_s:.1f} "
+        f"ms, -> hold at the arm {1e3 * hold_s:.1f} ms"
     )
-    assert trip_s < 3 * PERIOD_S + WATCHDOG_SLACK_S and hold_s < 3 * PERIOD_S + WATCHDOG_SLACK_S
+    assert zero_s < 3 * PERIOD_S + WATCHDOG_SLACK_S  # the cue is zero within 3 periods, as a dropout first
+    assert hold_s > DVRK_HARDWARE_WATCHDOG_S and hold_s < DVRK_HARDWARE_WATCHDOG_S + WATCHDOG_SLACK_S
     assert not faulted.enabled and faulted.status == "stale_input"
+    assert faulted.latched_faults == zero.latched_faults + 1 and faulted.dropouts == zero.dropouts
     rig.views.wait_for(lambda v: v.seq == faulted.seq)  # the displays get the trip at once, not at their rate
-    # No more efforts once faulted; fresh data alone does not resume.
+    # No more efforts once latched; fresh data alone does not resume.
     efforts_at_fault = len(rig.efforts)
     rig.player.set("good")
     resumed = len(rig.states)
@@ -483,23 +500,48 @@ def test_a_stopped_mtm_stream_trips_the_watchdog_and_only_re_enable_resumes(rig:
     rig.frees.wait_for(lambda m: True, after=frees_before)
 
 
-def test_nan_mtm_state_is_refused_counted_and_the_loop_lives(rig: Rig) -> None:
+def test_a_short_gap_is_a_dropout_that_latches_nothing_and_the_cue_ramps_back_by_itself(rig: Rig) -> None:
+    """A gap of 4 MTM periods (20 ms, under the arm's own 30 ms watchdog): zero cue, then the cue again with no
+    enable, ramped in from zero at the force rate limit."""
+    step_N = EPISODE_SAFETY.force_rate_N_per_s / GUIDANCE_RATE_HZ  # the first period after a reset
+    for _ in range(ATTEMPTS):
+        engaged = rig.engage()
+        before = len(rig.states)
+        rig.player.set("gap 20")
+        try:
+            _, gap = rig.states.wait_for(lambda s: s.fault_kind is not None, after=before)
+            _, back = rig.states.wait_for(lambda s, seq=gap.seq: s.enabled and s.seq > seq, after=before)
+        except AssertionError:
+            continue
+        if gap.fault_kind == FaultKind.DROPOUT and back.latched_faults == engaged.latched_faults:
+            break  # else the loaded machine stretched the gap beyond 30 ms: try again
+    else:
+        raise AssertionError("every short gap latched")
+    assert _zero(gap) and not gap.enabled and gap.fault is not None and "MTMR/measured_js" in gap.fault
+    assert back.dropouts == engaged.dropouts + 1
+    assert float(np.linalg.norm(back.wrench[:3])) <= step_N + 1e-9  # ramped, not the 3 N at once
+    _, pulling = rig.states.wait_for(lambda s: float(np.linalg.norm(s.wrench[:3])) > CAP_N - 1e-6, after=before)
+    assert pulling.latched_faults == engaged.latched_faults
+
+
+def test_nan_mtm_state_is_refused_counted_and_latched(rig: Rig) -> None:
     state = rig.engage()
     assert state.stats is not None
     rejected_before = state.stats.rejected
     before = len(rig.states)
     rig.player.set("nan")
-    _, faulted = rig.states.wait_for(_watchdog, after=before)
-    assert _zero(faulted)
+    _, faulted = rig.states.wait_for(_latched, after=before)
+    assert _zero(faulted) and faulted.fault_kind in (FaultKind.NAN_INPUT, FaultKind.WATCHDOG)
     _, later = rig.states.wait_for(_after(faulted.seq, 1000), after=before)  # 1 s of loop periods
     # About STATE_RATE_HZ NaN samples arrive in that second; each is refused and counted.
     assert later.stats is not None and later.stats.rejected >= rejected_before + STATE_RATE_HZ / 4
-    assert _zero(later) and _watchdog(later)
+    assert _zero(later) and _latched(later) and later.latched_faults == faulted.latched_faults
+    assert any(s.fault_kind == FaultKind.NAN_INPUT for _, s in rig.states.items[before:])
     rig.engage()
 
 
 def _no_target_or_trip(state: GuidanceState) -> bool:
-    return _watchdog(state) or (state.fault or "").startswith("no target")
+    return _latched(state) or state.fault_kind == FaultKind.NO_TARGET
 
 
 def test_an_infeasible_optimum_gives_zero_force(rig: Rig) -> None:
@@ -508,7 +550,7 @@ def test_an_infeasible_optimum_gives_zero_force(rig: Rig) -> None:
         before = len(rig.states)
         rig.publish_target(None)
         _, state = rig.states.wait_for(_no_target_or_trip, after=before)
-        if not _watchdog(state):
+        if not _latched(state):
             break
     else:
         raise AssertionError("the watchdog kept tripping")
@@ -516,15 +558,15 @@ def test_an_infeasible_optimum_gives_zero_force(rig: Rig) -> None:
     efforts_before = len(rig.efforts)
     _, still = rig.states.wait_for(_after(state.seq, 100), after=before)
     assert _zero(still)
-    if not _watchdog(still):
+    if not _latched(still):
         rig.efforts.wait_for(lambda m: True, after=efforts_before)  # the free master is still compensated
     rig.engage()
 
 
-def test_an_optimiser_that_vanishes_leaves_no_target_at_once(rig: Rig, endpoint: str) -> None:
-    """A killed optimiser's liveliness token goes with its session: the guidance drops its target then, not
-    3 s later when the last optimum turns stale (a quick restart would hide the death), and pulls again once
-    an optimum arrives."""
+def test_an_optimiser_that_vanishes_latches_a_fault_at_once(rig: Rig, endpoint: str) -> None:
+    """A killed optimiser's liveliness token goes with its session: the guidance latches then, not 3 s later
+    when the last optimum turns stale (a quick restart would hide the death), and pulls again once enabled
+    with an optimum."""
     with open_session(connect=endpoint) as optimiser:
         # Its optimum comes over its own session, as a real optimiser's does: one that the test's client sent
         # could still be on its way when the token goes, and would set a target after the drop.
@@ -536,14 +578,14 @@ def test_an_optimiser_that_vanishes_leaves_no_target_at_once(rig: Rig, endpoint:
             before = len(rig.states)
             t_gone = time.time()
             token.undeclare()
-            _, state = rig.states.wait_for(_no_target_or_trip, after=before)
+            _, state = rig.states.wait_for(_latched, after=before)
             if not _watchdog(state):
                 break
             token = declare_alive(optimiser, APP, "optimiser")
         else:
             raise AssertionError("the watchdog kept tripping")
         pub.close()
-    assert state.fault is not None and "optimiser gone" in state.fault, state.fault
+    assert state.fault_kind == FaultKind.OPTIMISER_GONE and state.fault is not None, state.fault
     assert _zero(state) and state.stamp - t_gone < 1.0  # the optimum itself is 3 s from stale by its age
     assert "optimiser gone" in rig.service.log()
     rig.engage()  # a new optimum is a target again

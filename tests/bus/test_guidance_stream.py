@@ -9,8 +9,8 @@ from typing import Any
 import pydantic
 import pytest
 
+from app.bus.guidance_stream import guidance_state_json as state_json
 from app.bus.schemas import GuidanceState, JsonCodec
-from app.services.guidance import state_json
 
 
 def _fields(**changes: Any) -> dict[str, Any]:
@@ -19,6 +19,9 @@ def _fields(**changes: Any) -> dict[str, Any]:
         "seq": 7,
         "enabled": True,
         "fault": None,
+        "fault_kind": None,
+        "dropouts": 2,
+        "latched_faults": 1,
         "wrench": (0.1234567890123, -2.5e-7, 3.0, 0.0, 1e-3, -0.02),
         "distance_m": 0.012,
         "orientation_error_rad": 0.3,
