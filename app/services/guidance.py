@@ -2,20 +2,16 @@
 
 Start with ``python -m app.services.guidance [--connect tcp/127.0.0.1:7447] [--mode servo_jf|body/servo_cf]``
 (or ``needleguide service guidance``). The only publisher of commands to the master (``MTMR/servo_jf`` or
-``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``). Bus glue around three bus-free parts:
-:class:`app.control.guidance_machine.GuidanceMachine` (phases, the two-level watchdog, latches),
-:class:`app.control.guidance_cue.GuidanceCue` (eq. 18 and the capped, rate-limited cue) and
-:mod:`app.services.guidance_config` (the configuration on the bus).
+``MTMR/body/servo_cf``, ``MTMR/hold``, ``MTMR/free``). Bus glue around two bus-free parts,
+:class:`app.control.guidance_machine.GuidanceMachine` (phases, the two-level watchdog, latches) and
+:class:`app.control.guidance_cue.GuidanceCue` (eq. 18 and the capped, rate-limited cue), with its inputs in
+:mod:`app.services.guidance_inputs` and its configuration on the bus in :mod:`app.services.guidance_config`.
 
 A period runs, in the loop's own thread, as soon as a new ``MTMR/measured_js`` arrives (its subscriber, on
 zenoh's network thread, stores it and wakes the loop: no timer between a state and its command); when none
 came for 1.5 periods of ``settings.guidance_rate_hz``, or the moment an input turns stale, the timer runs
 one (so a 100 Hz ROS stream still gets commands at the loop rate). Each period samples the newest inputs
-the subscribers stored — it never waits on a message or on the optimiser: ``MTMR/measured_js`` (and
-``MTMR/body/measured_cf`` as the hand wrench if fresh), ``PSM1/measured_cp``, both arms' ``operating_state``
-and the newest ``needleguide/optimiser/optimum`` (eq. 18's target, no longer trusted once older than
-``OPTIMUM_MAX_AGE_S``). Liveliness: the optimiser's token vanishing, or the simulated driver's, latches a
-fault at once. A non-finite MTM state latches one too.
+(:mod:`app.services.guidance_inputs`); it never waits on a message or on the optimiser.
 
 The state goes out every period on ``needleguide/guidance/state`` with the loop's timing (``stats``:
 latency from the MTM sample's arrival to the command's publication; deadline misses, periods whose work
@@ -37,44 +33,36 @@ from typing import Any
 
 import numpy as np
 
-from app.bus.cdr import EMPTY, JOINT_STATE, OPERATING_STATE, POSE_STAMPED, WRENCH_STAMPED
-from app.bus.cdr_stream import joint_state_codec, joint_state_stream, wrench_codec, wrench_stream
-from app.bus.codec import FrameChecked
-from app.bus.errors import NonFiniteRejected
+from app.bus.cdr import EMPTY, JOINT_STATE, WRENCH_STAMPED
+from app.bus.cdr_stream import joint_state_stream, wrench_stream
 from app.bus.guidance_stream import guidance_state_json
-from app.bus.messages import EmptyMsg, JointStateMsg, OperatingStateMsg, PoseMsg, Stamp, WrenchMsg
-from app.bus.schemas import CommandCodec, Gains, GuidanceEnable, GuidanceState, JsonCodec, Optimum, Payload, Reset
-from app.bus.watchdog import FreshnessWatchdog, StreamSpec
+from app.bus.messages import EmptyMsg, Stamp
+from app.bus.schemas import GuidanceState, JsonCodec
 from app.control import CartesianImpedance, GuidanceMode
-from app.control.guidance_cue import CueOutput, CueSetting, GuidanceCue, SetGains, SetLimits, SetScale, SetTank, Target
+from app.control.guidance_cue import CueOutput, GuidanceCue, SetGains, SetLimits, SetScale, SetTank
 from app.control.guidance_machine import (
     Decision,
-    Enable,
     EnableOutcome,
     FaultKind,
     GuidanceMachine,
     InputFault,
-    MachineCommand,
     Observation,
     Phase,
-    ResetCoupling,
     WatchedStream,
 )
 from app.control.step_response import NOMINAL_Q_MTM_DEG
 from app.errors import NeedleGuideError
-from app.kinematics.se3 import make_transform, matrix_from_quaternion_xyzw
 from app.models import build_mtm_model, load_mtm
 from app.services.guidance_config import Applied, config_values, gains_command, set_config
+from app.services.guidance_inputs import GuidanceInputs
 from app.services.runtime import GcPacer, Placement, ServiceContext, run_service
 from app.services.settings import Settings
 from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 
-__all__ = ["GuidanceLoop", "Target", "main"]
+__all__ = ["GuidanceLoop", "main"]
 
-DVRK_ROS_RATE_HZ = 100.0  # the dVRK publishes its ROS topics at 100 Hz by default (its console's publish rate)
 MTM_JOINTS = 7
 LOOP_JOIN_TIMEOUT_S = 2.0
-OPTIMUM_MAX_AGE_S = 3.0  # [s] three of the optimiser's 1 s republications missed: its target is no longer trusted
 TIMER_SLACK_PERIODS = 0.5  # [periods] late an MTM state may be before the timer runs a period without it
 # [s] idle a late period leaves before the next one. The loop runs SCHED_FIFO above the router that shares its
 # CPU (app.services.runtime): back-to-back late periods would keep that router, and this process's own network
@@ -86,52 +74,21 @@ OVERRUN_IDLE_S = 2e-4
 OVERRUN_IDLE_SHARE = 0.5
 STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the check is "older than", strictly)
 VIEW_RATE_HZ = 50.0  # needleguide/guidance/view: the state for displays (a 20 ms frame at most behind)
-DRIVER = "sim"  # the service whose liveliness is the robot driver's (the simulated dVRK)
-LoopCommand = MachineCommand | CueSetting | Applied
-NO_OPTIMUM = Target(None, "no optimum received yet")
-
-
-def target_from_optimum(optimum: Optimum, arrival_s: float = math.inf) -> Target:
-    if not optimum.feasible:
-        return Target(None, f"no feasible grasp: {optimum.reason}")
-    pose = optimum.T_psmbase_tip
-    if pose is None:
-        return Target(None, "the optimum carries no T_psmbase_tip")
-    q = np.asarray(pose.quaternion_xyzw, dtype=float)
-    T = make_transform(matrix_from_quaternion_xyzw(q / np.linalg.norm(q)), pose.position_m)
-    return Target(T, None, optimum.z_star, arrival_s)
-
-
-class _NanWatch:
-    """The MTM state's codec, telling the loop of every non-finite state it refuses (which latches a fault)."""
-
-    def __init__(self, codec: Any, on_nan: Any) -> None:
-        self.codec, self.on_nan = codec, on_nan
-        self.type_name, self.max_bytes, self.encoding = codec.type_name, codec.max_bytes, codec.encoding
-
-    def encode(self, message: JointStateMsg) -> bytes:
-        return bytes(self.codec.encode(message))
-
-    def decode(self, payload: bytes, *, key: str) -> JointStateMsg:
-        try:
-            return self.codec.decode(payload, key=key)
-        except NonFiniteRejected as exc:
-            self.on_nan(InputFault(FaultKind.NAN_INPUT, f"non-finite MTM state refused: {exc.reason}"[:400]))
-            raise
+STREAM_LABELS = ("MTM state", "PSM state")
 
 
 class GuidanceLoop:
     """The guidance's bus wiring and per-period work (module docstring)."""
 
     def __init__(self, ctx: ServiceContext) -> None:
-        from app.bus.session import SAFETY, SERVO, STATE, Latest, declare_publisher
+        from app.bus.session import SAFETY, SERVO, STATE, declare_publisher
 
         self.ctx = ctx
         s = ctx.settings
         self.period_s = 1.0 / s.guidance_rate_hz
         mode = GuidanceMode(s.guidance_mode)
         desc = load_mtm()
-        self.joint_names = tuple(j.name for j in desc.joints)
+        joint_names = tuple(j.name for j in desc.joints)
         self.q_nominal = np.radians(np.array(NOMINAL_Q_MTM_DEG))
         law = CartesianImpedance(build_mtm_model(desc), gains=EPISODE_GAINS, q_rest_mtm=self.q_nominal)
         self.cue = GuidanceCue(
@@ -139,40 +96,18 @@ class GuidanceLoop:
             registration=s.teleoperation_registration(),
         )  # fmt: skip
         self.cue.controller.warm_up(self.q_nominal)
-        robot, app = ctx.keys.robot, ctx.keys.app
-        state_rate = s.state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
-        psm_rate = s.psm_state_rate_hz if s.profile == "sim" else DVRK_ROS_RATE_HZ
-        specs = [
-            StreamSpec(robot.mtm_measured_js, state_rate, s.stale_periods),
-            StreamSpec(robot.psm_measured_cp, psm_rate, s.stale_periods),
-        ]
-        self.watchdog = FreshnessWatchdog(specs)
+        self.inputs = GuidanceInputs(ctx, joint_names, lambda message: gains_command(self, message))
+        self.mtm_js, self.commands = self.inputs.mtm_js, self.inputs.commands
         self.machine = GuidanceMachine(
-            [
-                WatchedStream(label, spec.name, spec.periods / spec.rate_hz)
-                for label, spec in zip(("MTM state", "PSM state"), specs, strict=True)
-            ],
+            [WatchedStream(label, spec.name, spec.periods / spec.rate_hz)
+             for label, spec in zip(STREAM_LABELS, self.inputs.specs, strict=True)],
             max_link_delay_s=EPISODE_SAFETY.max_input_age_s,
-        )
-        self.hand_max_age_s = s.stale_periods / state_rate
-        self._mtm_arrived = threading.Event()
-        # The 1 kHz inputs as the simulated dVRK lays them out decode in place; any other layout (a real
-        # dVRK's joint names) takes the general decoder, which accepts the same messages; a wrench in
-        # another frame than the key's (RobotKeys.frame_of) is refused by both.
-        self.commands: queue.SimpleQueue[LoopCommand] = queue.SimpleQueue()
-        self.mtm_js_codec = _NanWatch(joint_state_codec(self.joint_names), self.commands.put)
-        self.mtm_cf_codec = wrench_codec(robot.frame_of("mtm_body_measured_cf"))
-        self.mtm_js: Latest[JointStateMsg] = Latest(self.watchdog.monitor(robot.mtm_measured_js))
-        self.psm_cp: Latest[PoseMsg] = Latest(self.watchdog.monitor(robot.psm_measured_cp))
-        self.mtm_cf: Latest[WrenchMsg] = Latest()
-        self.mtm_ready: Latest[OperatingStateMsg] = Latest()
-        self.psm_ready: Latest[OperatingStateMsg] = Latest()
-        self.target = NO_OPTIMUM
-
+        )  # fmt: skip
+        robot, app = ctx.keys.robot, ctx.keys.app
         # Fixed-layout encoders: rosbags' general serialiser costs ~0.1 ms a message, a tenth of the period.
         if mode is GuidanceMode.JOINT_EFFORTS:
             self.servo_pub: Any = declare_publisher(ctx.session, robot.mtm_servo_jf, JOINT_STATE, qos=SERVO)
-            self.servo_stream = joint_state_stream(self.joint_names, position=False, velocity=False, effort=True)
+            self.servo_stream = joint_state_stream(joint_names, position=False, velocity=False, effort=True)
         else:
             self.servo_pub = declare_publisher(ctx.session, robot.mtm_body_servo_cf, WRENCH_STAMPED, qos=SERVO)
             self.servo_stream = wrench_stream(robot.frame_of("mtm_body_servo_cf"))
@@ -193,79 +128,17 @@ class GuidanceLoop:
         self.gains_refused = 0
         self.last_gains_refusal = ""
 
-    # ------------------------------------------------------------------ subscriptions (zenoh threads)
     def subscribe(self) -> None:
-        from app.bus.session import declare_config, declare_subscriber, watch_alive
+        from app.bus.session import declare_config
 
-        ctx, robot, app, c = self.ctx, self.ctx.keys.robot, self.ctx.keys.app, self.ctx.counters
-        subs: list[Any] = [
-            declare_subscriber(ctx.session, robot.mtm_measured_js, self.mtm_js_codec, self._on_mtm_js, counters=c,
-                               direct=True),
-            declare_subscriber(ctx.session, robot.psm_measured_cp,
-                               FrameChecked(POSE_STAMPED, robot.frame_of("psm_measured_cp")), self.psm_cp.update,
-                               counters=c),
-            declare_subscriber(ctx.session, robot.mtm_body_measured_cf, self.mtm_cf_codec, self.mtm_cf.update,
-                               counters=c, direct=True),
-            declare_subscriber(ctx.session, robot.mtm_operating_state, OPERATING_STATE, self.mtm_ready.update,
-                               counters=c),
-            declare_subscriber(ctx.session, robot.psm_operating_state, OPERATING_STATE, self.psm_ready.update,
-                               counters=c),
-            declare_subscriber(ctx.session, app.optimiser_optimum, JsonCodec(Optimum),
-                               lambda r: setattr(self, "target", target_from_optimum(r.message, r.arrival_s)),
-                               counters=c),
-            declare_subscriber(ctx.session, app.commands_all, CommandCodec(app), lambda r: self._on_command(r.message),
-                               counters=c),
-        ]  # fmt: skip
+        self.inputs.subscribe()
         config = declare_config(
-            ctx.session, app, "guidance", get_values=lambda: config_values(self),
-            set_values=lambda values: set_config(self, values), counters=c,
+            self.ctx.session, self.ctx.keys.app, "guidance", get_values=lambda: config_values(self),
+            set_values=lambda values: set_config(self, values), counters=self.ctx.counters,
         )  # fmt: skip
-        alive = watch_alive(ctx.session, app, self._on_alive, history=False)
-        for sub in subs:
-            ctx.on_close(sub.close)
-        ctx.on_close(config.close)
-        ctx.on_close(alive.undeclare)
-
-    def _on_alive(self, service: str, alive: bool) -> None:
-        """A driver or optimiser whose liveliness token vanished (killed: its session's link closed) latches a
-        fault at once: for the optimiser, rather than after ``OPTIMUM_MAX_AGE_S`` (a restart that publishes
-        within those 3 s would otherwise hide the death). A frozen optimiser keeps its token for the lease; its
-        target turns stale by age."""
-        if alive:
-            return
-        if service == "optimiser":
-            self.target = Target(None, "optimiser gone (its liveliness token vanished); waiting for its restart")
-            self.commands.put(InputFault(FaultKind.OPTIMISER_GONE, "optimiser gone: its liveliness token vanished"))
-            self.ctx.log.warning("optimiser gone: no target until it publishes again")
-        elif service == DRIVER:
-            self.commands.put(InputFault(FaultKind.DRIVER_LOST, "driver lost: the sim's liveliness token vanished"))
-
-    def _on_mtm_js(self, received: Any) -> None:
-        m: JointStateMsg = received.message
-        if m.position.size != MTM_JOINTS or m.velocity.size not in (0, MTM_JOINTS):
-            self.ctx.counters.reject(
-                received.key,
-                f"MTM state needs {MTM_JOINTS} positions and 0 or {MTM_JOINTS} velocities, "
-                f"got {m.position.size} and {m.velocity.size}",
-            )
-            return
-        self.mtm_js.update(received)
-        self._mtm_arrived.set()
-
-    def _on_command(self, message: Payload) -> None:
-        if isinstance(message, Gains):
-            command = gains_command(self, message)
-            if command is not None:
-                self.commands.put(command)
-        elif isinstance(message, GuidanceEnable):
-            self.commands.put(Enable(message.enabled))
-        elif isinstance(message, Reset):
-            self.commands.put(ResetCoupling())
+        self.ctx.on_close(config.close)
 
     # ------------------------------------------------------------------ commands (loop thread)
-    def _ages(self, now_s: float) -> tuple[float, ...]:
-        return tuple(self.watchdog.monitor(s.key).age_s(now_s) for s in self.machine.streams)
-
     def _apply_commands(self, now_s: float) -> None:
         while True:
             try:
@@ -278,7 +151,7 @@ class GuidanceLoop:
                 self.cue.apply(command)
                 self.ctx.log.info("in force: %s", command)
             else:
-                self._on_outcome(self.machine.command(command, self._ages(now_s)))
+                self._on_outcome(self.machine.command(command, self.inputs.ages(now_s)))
 
     def _on_outcome(self, outcome: EnableOutcome | None) -> None:
         if outcome is EnableOutcome.REFUSED:
@@ -290,30 +163,6 @@ class GuidanceLoop:
             self.cue.controller.safety.reset()
 
     # ------------------------------------------------------------------ one period
-    def _current_target(self, now_s: float) -> Target:
-        """The newest optimum's target, or none once it is older than ``OPTIMUM_MAX_AGE_S``."""
-        target = self.target  # read once: the optimum callback may replace it at any time
-        age_s = now_s - target.arrival_s
-        if target.T_psmbase_tip is not None and age_s > OPTIMUM_MAX_AGE_S:
-            why = f"optimum stale: the newest is {age_s:.1f} s old (limit {OPTIMUM_MAX_AGE_S:g} s; optimiser silent)"
-            return Target(None, why)
-        return target
-
-    def _not_ready(self) -> str | None:
-        for name, latest in (("MTM", self.mtm_ready), ("PSM", self.psm_ready)):
-            got = latest.get()
-            if got is None:
-                return f"no {name} operating_state yet"
-            if not got.message.ready:
-                return f"{name} not ready ({got.message.state}, homed={got.message.is_homed})"
-        return None
-
-    def _hand_wrench(self, now_s: float) -> Any:
-        got = self.mtm_cf.get()
-        if got is None or now_s - got.arrival_s > self.hand_max_age_s:
-            return None
-        return got.message.as_vector()
-
     def _latched(self, decision: Decision) -> None:
         self.cue.mapping = None
         self.cue.controller.safety.reset()
@@ -334,12 +183,12 @@ class GuidanceLoop:
     def step(self, now_s: float) -> tuple[CueOutput | None, Decision, float | None]:
         """Decide and compute one period: (output or None if nothing may be sent, decision, MTM arrival)."""
         self._apply_commands(now_s)
-        mtm, psm = self.mtm_js.get(), self.psm_cp.get()
+        mtm, psm = self.mtm_js.get(), self.inputs.psm_cp.get()
         self.input_stamp_s = None if mtm is None else mtm.message.stamp.to_seconds()
-        target = self._current_target(now_s)
+        target = self.inputs.current_target(now_s)
         seen = Observation(
-            self._ages(now_s),
-            not_ready=self._not_ready(),
+            self.inputs.ages(now_s),
+            not_ready=self.inputs.not_ready(),
             link_delay_s=None if self.input_stamp_s is None else time.time() - self.input_stamp_s,
             target_reason=target.reason if target.T_psmbase_tip is None else None,
         )
@@ -361,7 +210,7 @@ class GuidanceLoop:
             self._couple(q, psm.message.to_transform())
         out = self.cue.cue(
             target.T_psmbase_tip, q, qd, state_arrival_s=mtm.arrival_s, now_s=now_s,
-            wrench_hand_body=self._hand_wrench(now_s),
+            wrench_hand_body=self.inputs.hand_wrench(now_s),
         )  # fmt: skip
         return out, decision, mtm.arrival_s
 
@@ -446,7 +295,7 @@ class GuidanceLoop:
         latest = self.mtm_js.get()
         after_input = -math.inf if latest is None else latest.arrival_s + (1.0 + TIMER_SLACK_PERIODS) * self.period_s
         timer = max(start_s + self.period_s, after_input)
-        stale_at = self.watchdog.next_stale_s()
+        stale_at = self.inputs.watchdog.next_stale_s()
         return min(timer, stale_at + STALE_WAKE_MARGIN_S) if stale_at > start_s else timer
 
     def run(self) -> None:
@@ -459,11 +308,11 @@ class GuidanceLoop:
         while not self.ctx.stop.is_set():
             wait_s = timer_s - time.monotonic()
             if wait_s > 0.0:
-                by_input = self._mtm_arrived.wait(wait_s)
+                by_input = self.inputs.mtm_arrived.wait(wait_s)
             else:  # late: still leave the CPU (see OVERRUN_IDLE_S) before the next period
                 time.sleep(max(OVERRUN_IDLE_S, OVERRUN_IDLE_SHARE * last_work_s))
-                by_input = self._mtm_arrived.is_set()
-            self._mtm_arrived.clear()
+                by_input = self.inputs.mtm_arrived.is_set()
+            self.inputs.mtm_arrived.clear()
             start_s = time.monotonic()
             latest = self.mtm_js.get()
             due_s = latest.arrival_s if by_input and latest is not None else timer_s

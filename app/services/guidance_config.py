@@ -92,7 +92,7 @@ def gains_command(loop: GuidanceLoop, message: Gains) -> SetGains | None:
         )
         apparent = None
         if loop.cue.mode is GuidanceMode.CARTESIAN_WRENCH:
-            latest = loop.mtm_js.get()
+            latest = loop.inputs.mtm_js.get()
             apparent = cartesian_mass(loop.cue.law, loop.q_nominal if latest is None else latest.message.position)
         validate_gains(gains, loop.cue.limits, dt_s=loop.period_s, apparent_mass=apparent)
     except NeedleGuideError as exc:

@@ -350,7 +350,7 @@ def _zero(state: GuidanceState) -> bool:
 
 def test_a_target_away_from_the_hand_gives_the_capped_cue_and_eq20_efforts(rig: Rig) -> None:
     rig.engage()
-    before = len(rig.states)
+    before, efforts_before = len(rig.states), len(rig.efforts)
     rig.states.wait_for(lambda s: s.seq > 0, after=before + 200)  # 200 periods at the cap
     window = [s for _, s in rig.states.items[before:]]
     assert all(np.linalg.norm(s.wrench[:3]) <= CAP_N + 1e-9 for s in window)
@@ -370,7 +370,7 @@ def test_a_target_away_from_the_hand_gives_the_capped_cue_and_eq20_efforts(rig: 
     # The arm holds still, so every engaged period commands the same efforts; a period the loaded machine
     # lost to an input gap sends compensation only. Some effort message must be eq. (20) exactly.
     _, effort_msg = rig.efforts.wait_for(
-        lambda m: bool(np.allclose(m.effort, expected, atol=1e-6)), after=max(0, len(rig.efforts) - 50)
+        lambda m: bool(np.allclose(m.effort, expected, atol=1e-6)), after=max(0, efforts_before - 50)
     )
     assert effort_msg.name == tuple(j.name for j in load_mtm().joints)
 
