@@ -224,7 +224,8 @@ class GuidanceLoop:
         self.servo_pub.put_bytes(self.servo_stream.encode(Stamp.now(), values))
 
     def _publish_state(self, out: CueOutput | None, decision: Decision, stats: dict[str, Any]) -> None:
-        """The period's :class:`GuidanceState` on ``guidance/state``; every ``view_every``-th one
+        """The period's :class:`GuidanceState` on ``guidance/state`` while a subscriber matches it (zenoh's
+        matching status: nobody pays for a 1 kHz stream nobody reads); every ``view_every``-th one
         (``VIEW_RATE_HZ``), and any whose enabled, fault kind or status changed, also on ``guidance/view``."""
         if decision.fault_kind is FaultKind.NAN_INPUT:
             status = "nan_input"
@@ -234,10 +235,16 @@ class GuidanceLoop:
             status = out.status if out else "ok"
         enabled = out is not None and decision.fault is None
         kind = None if decision.fault_kind is None else decision.fault_kind.value
+        shown = (enabled, kind, status)
+        to_view = self.seq % self.view_every == 0 or shown != self._viewed
+        to_state = self.state_pub.has_subscribers
+        self.seq += 1
+        if not (to_view or to_state):
+            return
         limits = self.cue.limits
         fields = {
             "stamp": time.time(),
-            "seq": self.seq,
+            "seq": self.seq - 1,
             "enabled": enabled,
             "fault": None if decision.fault is None else decision.fault[:500],
             "fault_kind": kind,
@@ -254,12 +261,11 @@ class GuidanceLoop:
             "stats": stats,
         }
         payload = guidance_state_json(fields)
-        self.state_pub.put_bytes(payload)
-        shown = (enabled, kind, status)
-        if self.seq % self.view_every == 0 or shown != self._viewed:
+        if to_state:
+            self.state_pub.put_bytes(payload)
+        if to_view:
             self.view_pub.put_bytes(payload)
             self._viewed = shown
-        self.seq += 1
 
     def period(self, now_s: float) -> None:
         """Everything of one period: decide, command the master, publish the state."""
