@@ -433,9 +433,12 @@ def _api_fault(rig: Rig, attempts: int = 10) -> str | None:
     return None
 
 
-def _resume_with_enable(rig: Rig, result: ItemResult, prefix: str) -> None:
+def _resume_with_enable(rig: Rig, result: ItemResult, prefix: str, optima: Stream[Any], since_s: float) -> None:
+    """After a latched optimiser fault: once the (restarted) optimiser publishes a feasible optimum again, an
+    explicit enable must bring the cue back."""
     try:
-        rig.pulling(timeout_s=30.0)
+        optima.wait_for(lambda m: m.feasible and m.stamp > since_s, 90.0, what="a feasible optimum after the repair")
+        rig.pulling()
         result.check(f"{prefix}guidance_resumes_after_repair", True)
     except BusTimeout:
         result.check(f"{prefix}guidance_resumes_after_repair", False)
@@ -536,7 +539,7 @@ def _optimiser_case(
             result.check(f"{prefix}ui_says_why", False)
     clear()
     if zero is not None and is_latched(zero):  # the optimiser gone latched: the operator enables again
-        _resume_with_enable(rig, result, prefix)
+        _resume_with_enable(rig, result, prefix, optima, zero.stamp)
         return
     if case != "kill":
         rig.system.publish(

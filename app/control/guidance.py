@@ -42,6 +42,7 @@ class GuidanceCommand:
     efforts_mtm_Nm: Array | None  # ``servo_jf`` efforts; None in wrench mode or when nothing may be sent
     status: WrenchStatus
     tank_energy_J: float | None
+    T_base_tip: Array | None = None  # the tip pose the law evaluated (None when the state was invalid)
 
 
 def _finite(*arrays: Array) -> bool:
@@ -107,7 +108,10 @@ class GuidanceController:
         target_stamp_s: float,
         now_s: float,
         wrench_hand_world: Array | None = None,
+        wrench_hand_body: Array | None = None,
     ) -> GuidanceCommand:
+        """One period. The hand's wrench, if known, in base axes or in tip axes (``wrench_hand_body``, as
+        ``body/measured_cf`` reports it; turned to base axes with the tip pose the law evaluates anyway)."""
         limits = self.safety.limits
         state_ok = (
             _finite(q_mtm, qd_mtm)
@@ -131,8 +135,11 @@ class GuidanceController:
         body = wrench_body_from_world(raw.tip.T_base_tip, wrench)
         efforts = None
         if self.mode is GuidanceMode.JOINT_EFFORTS:
+            if wrench_hand_world is None and wrench_hand_body is not None:
+                R = raw.tip.T_base_tip[:3, :3]
+                wrench_hand_world = np.concatenate((R @ wrench_hand_body[:3], R @ wrench_hand_body[3:]))
             w_h = None if wrench_hand_world is None or not _finite(wrench_hand_world) else wrench_hand_world
             efforts = self.law.joint_efforts(
                 q_mtm, qd_mtm, T_target, wrench_guidance_world=wrench, wrench_hand_world=w_h, evaluated=raw
             ).efforts_mtm_Nm
-        return GuidanceCommand(self.mode, wrench, body, efforts, safe.status, tank_energy)
+        return GuidanceCommand(self.mode, wrench, body, efforts, safe.status, tank_energy, raw.tip.T_base_tip)

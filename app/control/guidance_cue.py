@@ -114,6 +114,7 @@ class GuidanceCue:
         self.registration = registration  # R_c of eq. 18, None until learned
         self.mapping: MasterSlaveMapping | None = None
         self.couplings = 0  # times eq. (18) was latched
+        self._goal: tuple[Array, MasterSlaveMapping, Array] | None = None  # (target, mapping, T_goal) last mapped
 
     @property
     def limits(self) -> SafetyLimits:
@@ -151,6 +152,16 @@ class GuidanceCue:
         off = rotation_angle(self.mapping.mtm_from_psm(T_psmbase_tip)[:3, :3].T @ T_mtm[:3, :3])
         return off if off > DEFAULT_ALIGNMENT_TOLERANCE_RAD else None
 
+    def _goal_pose(self, T_psmbase_target: Array, mapping: MasterSlaveMapping) -> Array:
+        """Eq. (18) applied to the target, computed again only when the target or the coupling changed (a
+        new optimum comes about once a second, a coupling at an enable): the same pose every period."""
+        last = self._goal
+        if last is not None and last[0] is T_psmbase_target and last[1] is mapping:
+            return last[2]
+        T_goal = mapping.mtm_from_psm(T_psmbase_target)
+        self._goal = (T_psmbase_target, mapping, T_goal)
+        return T_goal
+
     def zero(self, q_mtm: Array, qd_mtm: Array, wrench_hand_world: Array | None = None) -> CueOutput:
         """The zero cue; the next cue ramps in from zero at the rate limits."""
         self.controller.safety.reset()
@@ -174,18 +185,18 @@ class GuidanceCue:
     ) -> CueOutput:
         """The cue toward the target through the latched coupling; the zero cue (with the hand's wrench
         compensated in effort mode) without a target or a coupling."""
-        T_tip = self.law.kinematics.tip_pose(q_mtm)
-        w_h = None
-        if wrench_hand_body is not None:
-            R = T_tip[:3, :3]
-            w_h = np.concatenate((R @ wrench_hand_body[:3], R @ wrench_hand_body[3:]))
         if T_psmbase_target is None or self.mapping is None:
+            w_h = None
+            if wrench_hand_body is not None:
+                R = self.law.kinematics.tip_pose(q_mtm)[:3, :3]
+                w_h = np.concatenate((R @ wrench_hand_body[:3], R @ wrench_hand_body[3:]))
             return self.zero(q_mtm, qd_mtm, w_h)
-        T_goal = self.mapping.mtm_from_psm(T_psmbase_target)
+        T_goal = self._goal_pose(T_psmbase_target, self.mapping)
         cmd = self.controller.update(
             q_mtm=q_mtm, qd_mtm=qd_mtm, state_stamp_s=state_arrival_s, T_base_target=T_goal,
-            target_stamp_s=now_s, now_s=now_s, wrench_hand_world=w_h,
+            target_stamp_s=now_s, now_s=now_s, wrench_hand_body=wrench_hand_body,
         )  # fmt: skip
+        T_tip = self.law.kinematics.tip_pose(q_mtm) if cmd.T_base_tip is None else cmd.T_base_tip
         return CueOutput(
             cmd.wrench_tip_world,
             cmd.status.value,

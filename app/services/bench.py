@@ -258,7 +258,7 @@ def run_bus_benchmark(
         )
         with _running(system):
             app, robot = system.keys.app, system.keys.robot
-            optimum = system.wait_for(app.optimiser_optimum, JsonCodec(Optimum), lambda m: m.feasible, 60.0)
+            optimum = system.wait_for(app.optimiser_optimum, JsonCodec(Optimum), lambda m: m.feasible, START_TIMEOUT_S)
             open_viewers = _connect_viewers(dashboard_port, viewers, log) if ui and viewers > 0 else []
             counters = system.counters
             subs: list[Any] = [
