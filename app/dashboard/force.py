@@ -17,7 +17,7 @@ from app.control.guidance_machine import FaultKind
 from app.dashboard.colors import ramp
 from app.kinematics.se3 import Array
 
-__all__ = ["ARROW_M_PER_N", "ForceArrow", "force_arrow", "guidance_text"]
+__all__ = ["ARROW_M_PER_N", "ForceArrow", "force_arrow", "guidance_switched_on", "guidance_text"]
 
 ARROW_M_PER_N = 0.01  # [m/N] 1 cm of arrow per newton: the 3 N cap is a 3 cm arrow beside a 26 mm needle
 
@@ -59,6 +59,12 @@ def force_arrow(
         color,  # type: ignore[arg-type]
         f"{magnitude:.2f} N  {torque * 1e3:.0f} mN·m",
     )
+
+
+def guidance_switched_on(state: GuidanceState) -> bool:
+    """What the "Guidance on" switch shows: on while the cue is live or will come back by itself (a dropout,
+    a missing target), off when switched off, latched, or not started: a brief input gap does not flip it."""
+    return state.enabled or state.fault_kind in (FaultKind.DROPOUT, FaultKind.NO_TARGET)
 
 
 def guidance_text(state: GuidanceState | None) -> str:

@@ -54,7 +54,7 @@ from app.bus.session import (
 from app.dashboard.commands import CommandHandlers, Outcome
 from app.dashboard.driving import DriveControls
 from app.dashboard.errors import DashboardError
-from app.dashboard.force import force_arrow, guidance_text
+from app.dashboard.force import force_arrow, guidance_switched_on, guidance_text
 from app.dashboard.heatmap import heat_map
 from app.dashboard.instrument import InstrumentGeometry, instrument_geometry
 from app.dashboard.lockdown import refuse_share_links
@@ -428,7 +428,7 @@ class Dashboard:
         with self._panels_lock:
             panels = list(self.panels.values())
         for panel in panels:
-            panel.sync_guidance(state.enabled)
+            panel.sync_guidance(guidance_switched_on(state))
         text = guidance_text(state)
         if text != self.guidance_status.content:
             self.guidance_status.content = text

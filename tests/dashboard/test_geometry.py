@@ -163,7 +163,7 @@ def test_tissue_pad_and_tip_path_meet_the_insertion_and_exit_points(port: GraspP
 
 def test_guidance_text_says_pulling_off_or_the_fault() -> None:
     from app.bus.schemas import GuidanceState
-    from app.dashboard.force import guidance_text
+    from app.dashboard.force import guidance_switched_on, guidance_text
 
     base = GuidanceState(
         stamp=1.0, seq=1, enabled=True, fault=None, wrench=(3.0, 0.0, 0.0, 0.0, 0.0, 0.0), distance_m=0.05,
@@ -181,3 +181,5 @@ def test_guidance_text_says_pulling_off_or_the_fault() -> None:
     waiting = base.model_copy(update={"enabled": False, "fault": "waiting for MTM state", "fault_kind": "waiting"})
     assert guidance_text(waiting) == "**Guidance:** waiting for MTM state"
     assert "no state" in guidance_text(None)
+    assert guidance_switched_on(base) and guidance_switched_on(gap) and not guidance_switched_on(waiting)
+    assert not guidance_switched_on(base.model_copy(update={"enabled": False, "fault": "x", "fault_kind": "watchdog"}))
