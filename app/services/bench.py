@@ -9,8 +9,9 @@ guidance on, sends the simulated hand to a grasp, keeps the optimiser busy with 
   guidance state's stamp, taken as the command goes out), p50/p99/p99.9/max;
 - the same inside the guidance process (sample arrival to command publish);
 - the missed-deadline fraction of the guidance loop (its own count); the guidance's ``dropouts`` (short
-  input gaps, no latch) and ``latched_faults`` over the recording (each latched fault cleared again with
-  ``guidance_enable`` within 100 ms, as an operator would, and counted as ``re_enables``); the fraction of
+  input gaps, no latch) and ``latched_faults`` over the recording (each latched fault cleared with one
+  ``guidance_enable`` within 100 ms, as an operator would, pressed again only if the fault still shows
+  0.5 s later; counted as ``re_enables``); the fraction of
   states in which guidance was engaged, overall and while enabled (``engaged_fraction_while_enabled``);
 - messages lost: gaps in the guidance states' sequence numbers as received here;
 - the simulator's side: gaps between consecutive MTM state stamps (what the watchdog sees when the
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import math
 import os
 import struct
 import sys
@@ -59,6 +61,7 @@ UI = ("dashboard", "api")
 NUDGE_EVERY_S = 0.1  # keeps the optimiser re-solving: a 0.5 mm needle nudge every 100 ms
 NUDGE_M = 5e-4
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+REPRESS_AFTER_S = 0.5  # [s] a latched fault still shown this long after the enable: press again (refused while stale)
 CONFIG_TIMEOUT_S = 10.0
 START_TIMEOUT_S = 180.0  # the front door's imports alone take a minute on a busy 2-core machine
 
@@ -109,6 +112,23 @@ class _Collector:
 
 def _latched(state: GuidanceState) -> bool:
     return state.fault_kind is not None and FaultKind(state.fault_kind).latched
+
+
+@dataclass
+class _Operator:
+    """Presses "Guidance on" once per latched fault, and again only if it has not cleared a while later: the
+    newest state the bench holds may lag behind the guidance, and every enable also re-latches eq. (18)."""
+
+    pressed_for: int = -1  # the latched_faults count of the fault last pressed for
+    pressed_s: float = -math.inf
+
+    def presses_enable(self, newest: GuidanceState | None, now_s: float) -> bool:
+        if newest is None or not _latched(newest):
+            return False
+        if newest.latched_faults == self.pressed_for and now_s - self.pressed_s < REPRESS_AFTER_S:
+            return False
+        self.pressed_for, self.pressed_s = newest.latched_faults, now_s
+        return True
 
 
 def _percentiles(values: list[float]) -> dict[str, float | None]:
@@ -286,12 +306,12 @@ def run_bus_benchmark(
             started = time.monotonic()
             end = started + duration_s
             k = reenables = 0
+            operator = _Operator()
             while time.monotonic() < end:
                 shift = (NUDGE_M if k % 2 == 0 else -NUDGE_M, 0.0, 0.0)
                 nudge.put(NeedleNudge(stamp=time.time(), translation_m=shift, rotation_rad=(0.0, 0.0, 0.0)))
                 k += 1
-                newest = states.newest()
-                if newest is not None and _latched(newest):  # cleared with guidance_enable, as an operator would
+                if operator.presses_enable(states.newest(), time.monotonic()):
                     enable.put(GuidanceEnable(stamp=time.time(), enabled=True))
                     reenables += 1
                 time.sleep(NUDGE_EVERY_S)

@@ -17,7 +17,7 @@ from app.bus.cdr import JOINT_STATE
 from app.bus.errors import MessageRejected
 from app.bus.messages import JointStateMsg, Stamp
 from app.bus.schemas import GuidanceState, LoopStats
-from app.services.bench import _figures, _HeaderStamp, _stream_figures
+from app.services.bench import _figures, _HeaderStamp, _Operator, _stream_figures
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -69,6 +69,16 @@ def test_dropouts_and_latches_are_counted_apart_and_engagement_only_while_enable
     assert figures["dropouts"] == 1 and figures["latched_faults"] == 0 and figures["latched_faults_seen"] == 0
     assert figures["engaged_fraction_while_enabled"] == pytest.approx(2 / 3)
     assert figures["fault_kinds"] == {"dropout": 1, "off": 2}
+
+
+def test_the_bench_operator_presses_once_per_latched_fault() -> None:
+    operator = _Operator()
+    latched = _state(1, 1.0, None, kind="watchdog", latched=3)
+    assert not operator.presses_enable(_state(0, 1.0, 1.0), 0.0)
+    assert operator.presses_enable(latched, 0.0)
+    assert not operator.presses_enable(latched, 0.1)  # the newest state held may lag behind the guidance
+    assert operator.presses_enable(latched, 0.6)  # still shown half a second later: refused, press again
+    assert operator.presses_enable(latched.model_copy(update={"latched_faults": 4}), 0.7)  # a new fault
 
 
 def test_stream_gaps_come_from_the_stamps() -> None:

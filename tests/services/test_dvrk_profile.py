@@ -157,7 +157,10 @@ def test_no_guidance_while_the_master_is_not_enabled_and_homed(dvrk_system: Head
         bridge.homed = True
         bridge.mtm_state = "DISABLED"
         state = dvrk_system.wait_for(
-            dvrk_system.keys.app.guidance_state, JsonCodec(GuidanceState), lambda m: "DISABLED" in (m.fault or ""), 20.0
+            dvrk_system.keys.app.guidance_state,
+            JsonCodec(GuidanceState),
+            lambda m: m.fault_kind == FaultKind.NOT_READY and "DISABLED" in (m.fault or ""),
+            20.0,
         )
         assert np.allclose(state.wrench, 0.0)
         bridge.mtm_state = "ENABLED"  # ready again: the cue comes back without a restart
