@@ -95,6 +95,7 @@ class WatchedStream:
     label: str  # e.g. "MTM state"
     key: str  # e.g. "MTMR/measured_js"
     stale_after_s: float  # older than this (three of its periods) is a gap
+    latch_after_s: float | None = None  # a gap longer than this latches; None: the machine's latch gap
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,7 +161,9 @@ class GuidanceMachine:
         self.streams = tuple(streams)
         self.max_link_delay_s = max_link_delay_s
         # A stream whose own stale limit is longer than the hardware watchdog latches at its stale limit.
-        self.latch_after_s = tuple(max(latch_gap_s, s.stale_after_s) for s in self.streams)
+        self.latch_after_s = tuple(
+            max(latch_gap_s if s.latch_after_s is None else s.latch_after_s, s.stale_after_s) for s in self.streams
+        )
         self.armed = True  # the operator wants guidance; on at start
         self.started = False  # every stream has delivered a sample
         self.latched: tuple[FaultKind, str] | None = None

@@ -75,6 +75,10 @@ OVERRUN_IDLE_SHARE = 0.5
 STALE_WAKE_MARGIN_S = 1e-5  # [s] wake just after an input turns stale (the check is "older than", strictly)
 VIEW_RATE_HZ = 50.0  # needleguide/guidance/view: the state for displays (a 20 ms frame at most behind)
 STREAM_LABELS = ("MTM state", "PSM state")
+# The PSM's pose enters the cue only when eq. (18) is latched (the target is the optimum's, mapped through the
+# coupling): a PSM gap zeroes the cue as an MTM gap does, but latches only beyond this many PSM periods (100 ms
+# at the dVRK's 100 Hz, where its 3-period stale limit already equals the MTM's 30 ms latch gap).
+PSM_LATCH_PERIODS = 10.0
 
 
 class GuidanceLoop:
@@ -98,9 +102,13 @@ class GuidanceLoop:
         self.cue.controller.warm_up(self.q_nominal)
         self.inputs = GuidanceInputs(ctx, joint_names, lambda message: gains_command(self, message))
         self.mtm_js, self.commands = self.inputs.mtm_js, self.inputs.commands
+        mtm_spec, psm_spec = self.inputs.specs
         self.machine = GuidanceMachine(
-            [WatchedStream(label, spec.name, spec.periods / spec.rate_hz)
-             for label, spec in zip(STREAM_LABELS, self.inputs.specs, strict=True)],
+            [
+                WatchedStream(STREAM_LABELS[0], mtm_spec.name, mtm_spec.periods / mtm_spec.rate_hz),
+                WatchedStream(STREAM_LABELS[1], psm_spec.name, psm_spec.periods / psm_spec.rate_hz,
+                              latch_after_s=PSM_LATCH_PERIODS / psm_spec.rate_hz),
+            ],
             max_link_delay_s=EPISODE_SAFETY.max_input_age_s,
         )  # fmt: skip
         robot, app = ctx.keys.robot, ctx.keys.app

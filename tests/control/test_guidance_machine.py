@@ -100,6 +100,18 @@ def test_a_stream_whose_stale_limit_exceeds_the_hardware_watchdog_latches_at_onc
     assert m.decide(Observation((0.0301,))).fault_kind is FaultKind.WATCHDOG
 
 
+def test_a_stream_may_have_a_longer_dropout_window_of_its_own() -> None:
+    """The PSM's 100 Hz pose enters the cue only at coupling: its gaps latch beyond 100 ms, not 30 ms."""
+    m = GuidanceMachine(
+        [WatchedStream("MTM state", "MTMR/measured_js", STALE_S),
+         WatchedStream("PSM state", "PSM1/measured_cp", 0.030, latch_after_s=0.100)],
+        max_link_delay_s=LINK_LIMIT_S,
+    )  # fmt: skip
+    m.decide(Observation((0.0, 0.0)))
+    assert m.decide(Observation((0.0, 0.060))).fault_kind is FaultKind.DROPOUT
+    assert m.decide(Observation((0.0, 0.101))).fault_kind is FaultKind.WATCHDOG
+
+
 @pytest.mark.parametrize("kind", [FaultKind.NAN_INPUT, FaultKind.DRIVER_LOST, FaultKind.OPTIMISER_GONE])
 def test_reported_input_faults_latch_at_the_next_period(kind: FaultKind) -> None:
     m = _machine()
