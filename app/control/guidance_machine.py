@@ -212,13 +212,17 @@ class GuidanceMachine:
         self.in_dropout, self.couple_again, self._pending = False, True, None
         return Decision(Phase.LATCHED, kind, text, hold=True)
 
-    def _gap(self, ages_s: tuple[float, ...]) -> Decision | None:
-        """Waiting, a dropout, or a watchdog latch; None when every stream is fresh."""
+    def _waiting(self, ages_s: tuple[float, ...]) -> Decision | None:
+        """Waiting while a stream has never delivered a sample; None (and started for good) once all have."""
         if not self.started:
             never = [s.label for s, age in zip(self.streams, ages_s, strict=True) if math.isinf(age)]
             if never:
                 return Decision(Phase.WAITING, FaultKind.WAITING, "waiting for " + " and ".join(never))
             self.started = True
+        return None
+
+    def _gap(self, ages_s: tuple[float, ...]) -> Decision | None:
+        """A dropout, or a watchdog latch; None when every stream is fresh."""
         stale = [(s, age, limit) for s, age, limit in zip(self.streams, ages_s, self.latch_after_s, strict=True)
                  if age > s.stale_after_s]  # fmt: skip
         if not stale:
@@ -237,11 +241,14 @@ class GuidanceMachine:
         """The period's phase; latches what must latch (:attr:`Decision.hold` then set once)."""
         if self.latched is not None:
             return Decision(Phase.LATCHED, *self.latched)
+        waiting = self._waiting(seen.ages_s)
+        if waiting is not None:
+            return waiting
+        if self._pending is not None:  # a reported fault latches whatever the gaps (a NaN stream is one too)
+            return self._latch(self._pending.kind, self._pending.text)
         gap = self._gap(seen.ages_s)
         if gap is not None:
             return gap
-        if self._pending is not None:
-            return self._latch(self._pending.kind, self._pending.text)
         if seen.not_ready is not None:
             self.couple_again = True
             return Decision(Phase.NOT_READY, FaultKind.NOT_READY, seen.not_ready)

@@ -87,7 +87,9 @@ class GuidanceInputs:
             StreamSpec(robot.psm_measured_cp, psm_rate, s.stale_periods),
         )
         self.watchdog = FreshnessWatchdog(self.specs)
-        self.hand_max_age_s = s.stale_periods / state_rate
+        # The hand's wrench comes at the arm's ROS rate (a real dVRK's 100 Hz, which the simulator keeps):
+        # stale after three of those periods.
+        self.hand_max_age_s = s.stale_periods / psm_rate
         self.mtm_arrived = threading.Event()
         self.commands: queue.SimpleQueue[LoopCommand] = queue.SimpleQueue()
         # The 1 kHz inputs as the simulated dVRK lays them out decode in place; any other layout (a real

@@ -2,10 +2,10 @@
 
 Runs :class:`~app.sim.dvrk.SimulatedDvrk` (MTM plant, operator's hand, teleoperation, PSM) in real
 time at ``settings.state_rate_hz`` (teleoperation and the PSM at ``settings.sim_psm_rate_hz``) and
-publishes, with ROS 2 CDR payloads, every period the guidance loop's inputs: the MTM's ``measured_js``
-(position, velocity, effort) and ``body/measured_cf`` (the hand's true wrench, tip axes); at
-``settings.psm_state_rate_hz`` (100 Hz, the dVRK's ROS rate) the MTM's ``measured_cp`` and
-``gripper/measured_js`` and the PSM's ``measured_js``, ``measured_cp``, ``jaw/measured_js``; the needle's
+publishes, with ROS 2 CDR payloads, every period the guidance loop's input, the MTM's ``measured_js``
+(position, velocity, effort); at ``settings.psm_state_rate_hz`` (100 Hz, the dVRK's ROS rate) the MTM's
+``body/measured_cf`` (the hand's true wrench, tip axes), ``measured_cp`` and ``gripper/measured_js`` and
+the PSM's ``measured_js``, ``measured_cp``, ``jaw/measured_js``; the needle's
 ``measured_cp`` at 100 Hz; both arms' ``operating_state`` at 10 Hz
 and on change. Each period starts on the clock with the publications (the state computed for that instant
 during the period before), then applies the commands queued since and steps the physics to the next
@@ -146,17 +146,18 @@ class StateStreams:
         }
 
     def publish(self, state: DvrkState, stamp: Stamp, *, psm: bool = True) -> None:
-        """The guidance loop's inputs (MTM ``measured_js``, ``body/measured_cf``) every period; the rest when
-        ``psm``, at ``psm_state_rate_hz`` (the dVRK's ROS rate): the PSM's streams and the MTM's pose and
-        gripper, which only the UI and the recorder read. Each 1 kHz message costs the simulator, the router
-        and every subscriber a share of the period."""
+        """The guidance loop's input (MTM ``measured_js``) every period; the rest when ``psm``, at
+        ``psm_state_rate_hz`` (the dVRK's ROS rate): the PSM's streams, the MTM's pose and gripper, and the
+        hand's wrench ``body/measured_cf`` (the guidance's feed-forward of the hand, as fresh as a real
+        dVRK's). Each 1 kHz message costs the simulator, the router and every subscriber a share of the
+        period: one per period is the guidance's."""
         p = self.pub
         p["mtm_js"].put_bytes(
             self.mtm_js.encode(stamp, np.concatenate((state.q_mtm, state.qd_mtm, state.effort_mtm_Nm)))
         )
-        p["mtm_cf"].put_bytes(self.wrench.encode(stamp, state.wrench_hand_tip))
         if not psm:
             return
+        p["mtm_cf"].put_bytes(self.wrench.encode(stamp, state.wrench_hand_tip))
         p["mtm_cp"].put_bytes(self.mtm_cp.encode(stamp, _pose_values(state.T_mtmbase_mtmtip)))
         p["gripper"].put_bytes(self.one_joint["gripper"].encode(stamp, [state.gripper_rad]))
         p["psm_js"].put_bytes(self.psm_js.encode(stamp, np.concatenate((state.q_psm, state.qd_psm))))

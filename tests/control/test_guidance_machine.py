@@ -123,6 +123,15 @@ def test_reported_input_faults_latch_at_the_next_period(kind: FaultKind) -> None
     assert m.decide(_seen(0.0)).phase is Phase.ENGAGED
 
 
+def test_a_reported_fault_latches_during_a_dropout_as_its_own_kind() -> None:
+    """A NaN MTM stream is refused sample by sample, so it is also a gap: it must latch as nan_input."""
+    m = _machine()
+    m.decide(_seen(0.0))
+    assert m.decide(_seen(0.010)).phase is Phase.DROPOUT
+    m.command(InputFault(FaultKind.NAN_INPUT, "test: NaN"), (0.010, 0.0))
+    assert m.decide(_seen(0.011)).fault_kind is FaultKind.NAN_INPUT
+
+
 def test_link_delay_latches_readiness_off_and_targets_do_not() -> None:
     m = _machine()
     m.decide(_seen(0.0))
