@@ -13,10 +13,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from app.bus.schemas import GuidanceState
+from app.control.guidance_machine import FaultKind
 from app.dashboard.colors import ramp
 from app.kinematics.se3 import Array
 
-__all__ = ["ARROW_M_PER_N", "ForceArrow", "force_arrow", "guidance_text"]
+__all__ = ["ARROW_M_PER_N", "ForceArrow", "force_arrow", "guidance_switched_on", "guidance_text"]
 
 ARROW_M_PER_N = 0.01  # [m/N] 1 cm of arrow per newton: the 3 N cap is a 3 cm arrow beside a 26 mm needle
 
@@ -60,12 +61,23 @@ def force_arrow(
     )
 
 
+def guidance_switched_on(state: GuidanceState) -> bool:
+    """What the "Guidance on" switch shows: on while the cue is live or will come back by itself (a dropout,
+    a missing target), off when switched off, latched, or not started: a brief input gap does not flip it."""
+    return state.enabled or state.fault_kind in (FaultKind.DROPOUT, FaultKind.NO_TARGET)
+
+
 def guidance_text(state: GuidanceState | None) -> str:
     """One line for every viewer on what the guidance is doing: pulling (force, distance to the target),
-    on without a target, off, or the fault that stopped it (and how it comes back). Values are rounded so
-    the text, and the message that carries it, only change when something a person can read changes."""
+    on without a target, off, a brief input gap (not a fault: it clears by itself), or the fault that
+    stopped it (and how it comes back). Values are rounded so the text, and the message that carries it,
+    only change when something a person can read changes."""
     if state is None:
         return "**Guidance:** no state from the guidance service"
+    if state.fault_kind == "dropout":  # a gap of a few periods: the cue comes back by itself
+        return "**Guidance: input gap** (the cue is zero for a moment and resumes by itself)"
+    if state.fault_kind is not None and not FaultKind(state.fault_kind).latched:  # waiting, not ready, off, no target
+        return f"**Guidance:** {state.fault}"
     if state.fault is not None:
         return f"**Guidance fault:** {state.fault}. The cue is zero; fresh data and Guidance on resume it."
     if not state.enabled:

@@ -55,7 +55,7 @@ from app.bus.session import (
 from app.dashboard.commands import CommandHandlers, Outcome
 from app.dashboard.driving import DriveControls
 from app.dashboard.errors import DashboardError
-from app.dashboard.force import force_arrow, guidance_text
+from app.dashboard.force import force_arrow, guidance_switched_on, guidance_text
 from app.dashboard.gate import gate_for, open_viser
 from app.dashboard.heatmap import OUT_OF_RANGE_RGB, heat_map
 from app.dashboard.instrument import InstrumentGeometry, instrument_geometry
@@ -444,7 +444,7 @@ class Dashboard:
         with self._panels_lock:
             panels = list(self.panels.values())
         for panel in panels:
-            panel.sync_guidance(state.enabled)
+            panel.sync_guidance(guidance_switched_on(state))
         text = guidance_text(state)
         if text != self.guidance_status.content:
             self.guidance_status.content = text
