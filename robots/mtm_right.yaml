@@ -1,5 +1,5 @@
 # dVRK MTM (right), standard DH: frame_i = frame_{i-1} . RotZ(theta) . TransZ(d) . TransX(a) . RotX(alpha),
-# theta = q + theta_offset. Source: ../shared/DVRK-FACTS.md (sawIntuitiveResearchKit MTMR.json).
+# theta = q + theta_offset. Source: sawIntuitiveResearchKit share/kinematic/MTMR.json.
 # No public, licensed set of MTM inertial parameters exists: the masses, centres of mass and inertias
 # below are plausible approximations (a few kg proximal, tens of grams at the wrist), chosen for a
 # simulator, not identified on a real arm. Each link's inertial data is expressed in its DH frame i.

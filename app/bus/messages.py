@@ -249,7 +249,7 @@ class OperatingStateMsg:
 
     @property
     def ready(self) -> bool:
-        """ENABLED and homed: the only state in which guidance may act (issue 4, "A real dVRK")."""
+        """ENABLED and homed: the only state in which guidance may act (the dVRK's operating_state)."""
         return self.state == "ENABLED" and self.is_homed
 
 

@@ -2,7 +2,7 @@
 
 Zenoh's liveliness tokens outlive a frozen process by the lease (about 10 s on this machine), far too
 long for a 1 kHz loop, so the guidance judges its inputs by when their newest sample *arrived*, on the
-local monotonic clock (message stamps come from another machine's wall clock and may jump). The issue's
+local monotonic clock (message stamps come from another machine's wall clock and may jump). The
 rule: MTM or PSM state older than three periods is stale. Pure: no bus, an injectable clock.
 """
 
@@ -18,7 +18,7 @@ from app.bus.errors import InvalidRate
 
 __all__ = ["DEFAULT_STALE_PERIODS", "FreshnessMonitor", "FreshnessWatchdog", "StreamSpec"]
 
-DEFAULT_STALE_PERIODS = 3.0  # issue 4, "Safety on the bus": older than three periods is stale
+DEFAULT_STALE_PERIODS = 3.0  # older than three periods is stale: the cue is zero within three missed periods
 
 
 def _positive(what: str, value: float) -> float:

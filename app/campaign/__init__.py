@@ -1,4 +1,4 @@
-"""The campaign: evidence that NeedleGuide holds under faults, bad input, load and soak (issue 6).
+"""The campaign: evidence that NeedleGuide holds under faults, bad input, load and soak.
 
 Owns the fault scenarios (a killed or frozen driver, a restarted router, a broken optimiser, a delayed
 and lossy link, a killed front door), the garbage publisher, the load and soak runs, and the figures

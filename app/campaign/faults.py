@@ -1,4 +1,4 @@
-"""Faults, each injected while a guided grasp is under way (issue 6, "Faults" 1-4 and 6; 5 is in link.py).
+"""Faults, each injected while a guided grasp is under way (faults 1-4 and 6; fault 5 is in link.py).
 
 Every function starts its own system (:func:`app.campaign.rig.open_rig`), injects one fault, and returns an
 :class:`~app.campaign.results.ItemResult`. Periods are those of the MTM state stream the watchdog
@@ -37,8 +37,8 @@ __all__ = [
     "sim_kill",
 ]
 
-FREEZE_SHORT_S = 0.2  # [s] issue 6, fault 2
-FREEZE_LONG_S = 15.0  # [s] issue 6, fault 2: beyond Zenoh's 10 s lease
+FREEZE_SHORT_S = 0.2  # [s] fault 2: a short freeze
+FREEZE_LONG_S = 15.0  # [s] fault 2: beyond Zenoh's 10 s lease
 LATCH_CHECK_S = 1.0  # [s] of fresh MTM state during which the tripped guidance must stay off without re-enable
 ARM_ATTEMPTS = 8  # a loaded machine may trip the 3-period watchdog on its own before the fault; then retry
 

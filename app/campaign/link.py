@@ -1,6 +1,6 @@
 """Fault 5: a delayed and lossy link between the simulated dVRK and the router, the guidance pulling.
 
-The issue asks for a network namespace, a veth pair and netem. :func:`netem_status` tries exactly that and
+The method of choice is a network namespace, a veth pair and netem. :func:`netem_status` tries exactly that and
 reports what the kernel said; on this machine namespaces and veth work but the ``netem`` qdisc does not
 exist (no ``sch_netem`` module), so the impairment is :mod:`app.campaign.relay` on the simulator's TCP
 link instead (delay per chunk, loss as a retransmission stall; its docstring says why TCP).

@@ -1,4 +1,4 @@
-"""Load and soak (issue 6): the bus at 1 kHz, many dashboard viewers, sustained API requests, a long run.
+"""Load and soak: the bus at 1 kHz, many dashboard viewers, sustained API requests, a long run.
 
 Performance figures are reported, never judged by speed: the checks are counts that must come back (client
 connections to the dashboard, memory after repeated viewer rounds, error counts, restarts, tracebacks).

@@ -13,7 +13,7 @@ Figure = float | int | str | bool | None | list[Any] | dict[str, Any]
 @dataclass
 class ItemResult:
     """One item of the campaign: ``figures`` are measurements (units in the name), ``checks`` the
-    properties the issue asks for (True = holds); ``passed`` is true when every check holds."""
+    properties the item demands (True = holds); ``passed`` is true when every check holds."""
 
     name: str
     figures: dict[str, Figure] = field(default_factory=dict)

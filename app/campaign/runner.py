@@ -1,4 +1,4 @@
-"""``needleguide campaign``: every item of issue 6 in one run, with every figure in one JSON object.
+"""``needleguide campaign``: every campaign item in one run, with every figure in one JSON object.
 
 ``short`` is what CI runs (``tests/campaign``: minutes); the long version is the default: the 15 s freeze,
 every link case, and the load and soak runs filling the rest of ``minutes``. Each item runs its own system,

@@ -47,7 +47,7 @@ __all__ = [
     "judge_grasp",
 ]
 
-DEFAULT_CAPTURE_POSITION_M = 0.002  # the 2 mm
+DEFAULT_CAPTURE_POSITION_M = 0.002  # [m] grasp point to the nearest point of the manifold, at most
 DEFAULT_CAPTURE_ANGLE_RAD = math.radians(10.0)  # and 10 degrees
 # [m] along the arc: a grasp this close past an end of the usable range is taken at that end (a guided
 # grasp at an optimum on the range's edge lands on either side of it by far less).

@@ -76,7 +76,7 @@ from app.sim.episode import EPISODE_GAINS, EPISODE_SAFETY
 
 __all__ = ["DEFAULT_RATE_HZ", "Dashboard", "TickStats", "main"]
 
-DEFAULT_RATE_HZ = 60.0  # scene updates per second (the issue asks for >= 30 with five viewers)
+DEFAULT_RATE_HZ = 60.0  # scene updates per second (at least 30 with five viewers is the target)
 MIN_RATE_HZ, MAX_RATE_HZ = 10.0, 240.0  # below 30 only for slow browsers (software rendering on loaded CPUs)
 CONFIG_TIMEOUT_S = 3.0  # a service's answer to a settings change from the panel [s]
 GUIDANCE_SILENT_S = 0.5  # no guidance state for this long: the panel says so and no force is drawn

@@ -11,7 +11,7 @@ What the arm controller does, as a dVRK MTM does it:
 - ``hold()``: the stale command is replaced by gravity compensation and then left to go stale, so the
   plant's own watchdog latches the position 30 ms later (the plant has no other hold input).
 - joint efforts are clipped at ``max_effort_Nm``, which stands in for the motor-current cap, the dVRK's
-  only built-in protection (DVRK-FACTS).
+  only built-in protection for servo_jf and body/servo_cf (dVRK 2.x documentation).
 
 Teleoperation starts aligned (R_c maps the PSM's start orientation to the MTM's, R_align = I, as in
 :mod:`app.sim.episode`). A direct ``servo_cp``/jaw command takes the PSM over from teleoperation; once

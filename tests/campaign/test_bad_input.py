@@ -1,4 +1,4 @@
-"""Issue 6, bad input on the running system: garbage on every bus key during a grasp, schemathesis on the API."""
+"""Bad input on the running system: garbage on every bus key during a grasp, schemathesis on the API."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 6, faults 1-4 and 6 (short versions), each against the real system with a guided grasp under way.
+"""Faults 1-4 and 6 (short versions), each against the real system with a guided grasp under way.
 
 The rigs run the robot streams and the guidance at the tests' rate (250 Hz, tests/conftest.py: the
 watchdog's 3 periods are then 12 ms, which a loaded CI machine holds where it does not hold 3 ms;

@@ -1,4 +1,4 @@
-"""Issue 6, fault 5 (short version): a delayed, lossy link on the simulator's connection.
+"""Fault 5 (short version): a delayed, lossy link on the simulator's connection.
 
 Asserted: the safety properties (force within the cap, the cue passive, the guidance off beyond the delay
 threshold). Whether it also stays engaged below the threshold depends on the machine's load and is printed.

@@ -1,4 +1,4 @@
-"""Issue 6, load and soak (short versions). Figures are printed; asserted are counts that must come back."""
+"""Load and soak (short versions). Figures are printed; asserted are counts that must come back."""
 
 from __future__ import annotations
 
