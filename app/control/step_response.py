@@ -47,8 +47,8 @@ AXES = ("x", "y", "z", "rx", "ry", "rz")
 DEFAULT_OFFSET_M = 0.01  # a 1 cm release, as in the paper's step response (Sec. VI-A)
 DEFAULT_OFFSET_RAD = 0.1  # about 5.7 degrees
 SETTLING_BAND = 0.02  # 2 % settling
-# Well inside the MTMR limits (sawIntuitiveResearchKit share/kinematic/MTMR.json) and away from singularities: smallest singular value of
-# the tip Jacobian 0.19, wrist axes well apart.
+# Well inside the MTMR limits (sawIntuitiveResearchKit share/kinematic/MTMR.json) and away from
+# singularities: smallest singular value of the tip Jacobian 0.19, wrist axes well apart.
 NOMINAL_Q_MTM_DEG = (-10.0, 20.0, 10.0, 60.0, 60.0, 10.0, 0.0)
 
 

@@ -14,7 +14,8 @@ from app.kinematics import IkCode
 from app.models import TOOL_TIP_FRAME
 from tests.conftest import random_q
 
-# The dVRK's modified-DH table (sawIntuitiveResearchKit share/kinematic/PSM.json), typed in again here on purpose: an independent oracle.
+# The dVRK's modified-DH table (sawIntuitiveResearchKit share/kinematic/PSM.json), typed in again here
+# on purpose: an independent oracle.
 DH = [  # alpha, a, theta offset, d offset, prismatic
     (math.pi / 2, 0.0, math.pi / 2, 0.0, False),
     (-math.pi / 2, 0.0, -math.pi / 2, 0.0, False),
