@@ -121,7 +121,8 @@ def optimise_global(problem: GraspProblem, *, grid: int = 24) -> GlobalResult:
 
 
 def costmap(problem: GraspProblem, grid: int = 32) -> CostMap:
-    """H over a ``grid`` x ``grid`` map of n x alpha: ``H[i, j]`` at ``n[i]``, ``alpha[j]`` (+inf infeasible)."""
+    """H over a ``grid`` x ``grid`` map of n x alpha over the whole needle: ``H[i, j]`` at ``n[i]``,
+    ``alpha[j]`` (+inf where infeasible or where n lies outside the needle's usable grasp range)."""
     return compute_cost_map(problem.cost, grid)
 
 

@@ -38,7 +38,8 @@ def test_cost_and_optimise_agree_with_the_cost_and_the_descent_below() -> None:
     reference = projected_gradient_descent(direct.cost, direct.z0)
     assert np.array_equal(best.z, reference.z) and best.H == reference.H and best.H < ng.cost(problem, best.z0).H
     cmap = ng.costmap(problem, 8)
-    i, j = np.argwhere(np.isinf(cmap.H))[0]
+    in_range = (cmap.n >= problem.manifold.n_min) & (cmap.n <= problem.manifold.n_max)
+    i, j = np.argwhere(np.isinf(cmap.H) & in_range[:, None])[0]  # infeasible, not merely out of range
     infeasible = ng.cost(problem, [cmap.n[i], cmap.alpha[j]])
     assert not infeasible.feasible and np.isinf(infeasible.H) and infeasible.reason and infeasible.branch is None
 

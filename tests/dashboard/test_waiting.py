@@ -7,10 +7,10 @@ import time
 
 from app.bus.schemas import Branch, Iterate, JsonCodec, Optimum
 from app.bus.session import EVENT, declare_publisher
-from app.dashboard.roles import ROLE_HEADER, Role
+from app.dashboard.roles import Role
 from app.dashboard.service import WAITING_FOR_COSTMAP, WAITING_FOR_OPTIMUM, Dashboard
 from app.services.harness import HeadlessSystem
-from tests.dashboard.support import new_panel, wait_until
+from tests.dashboard.support import as_front_door, new_panel, wait_until
 from tests.dashboard.wsclient import RawClient
 
 
@@ -43,7 +43,7 @@ def test_the_gains_are_named_in_plain_words_with_the_symbol_in_the_tooltip(
 ) -> None:
     _system, dash = live
     before = set(dash.panels)
-    with RawClient(dash.port, headers={ROLE_HEADER: "trainee"}):
+    with RawClient(dash.port, headers=as_front_door("trainee")):
         panel = new_panel(dash, Role.TRAINEE, before)
         stiffness = panel.inputs["Kp_trans"]
         assert stiffness.label == "Pull strength, moving [N/m]"

@@ -80,7 +80,7 @@ def _accept_and_wait(system: HeadlessSystem, predicate) -> GraspTaken:  # type: 
 
 def test_an_accepted_grasp_runs_the_stitch(grasp_system: HeadlessSystem) -> None:
     problem = GraspProblem.from_name(SCENARIO)
-    z_star = projected_gradient_descent(problem.cost, [0.1, -0.44]).z
+    z_star = projected_gradient_descent(problem.cost, [0.2, -0.4]).z
     with RobotSide(grasp_system, problem) as robot:
         robot.hold_grasp(z_star)
         with grasp_system.expect(grasp_system.keys.app.stitch_outcome, JsonCodec(StitchOutcome)) as outcome:
