@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from app.errors import NeedleGuideError
+from app.study.cli import add_scenario_source, add_study_command, scenario_of
 
 __all__ = ["main"]
 
@@ -105,17 +106,15 @@ def _cmd_fk(args: argparse.Namespace) -> None:
     )
 
 
-def _problem(
-    name: str, samples: int | None = None, *, timed: bool = False, task_length: float | str | None = None
-) -> Any:
-    """The scenario's problem; ``timed``: with the compiled kernel loaded first, so that the command's
-    reported wall times exclude loading it; ``task_length``: x_hat's L ("paper", "needle_radius" or metres;
-    None: the scenario's)."""
+def _problem(args: argparse.Namespace, *, timed: bool = False) -> Any:
+    """The problem of --scenario (or --study/--index); ``timed``: with the compiled kernel loaded first, so
+    that the command's reported wall times exclude loading it; --task-length: x_hat's L ("paper",
+    "needle_radius" or metres; None: the scenario's)."""
     from app.grasp import GraspProblem
 
-    problem = GraspProblem.from_name(name, samples=samples)
-    if task_length is not None:
-        problem = problem.with_task_length(None if task_length == "paper" else task_length)
+    problem = GraspProblem.from_scenario(scenario_of(args), samples=args.samples)
+    if args.task_length is not None:
+        problem = problem.with_task_length(None if args.task_length == "paper" else args.task_length)
     if timed:
         problem.cost.evaluate(problem.manifold.clip(problem.z0), grad=True)
         problem.cost.evaluate(np.tile(problem.manifold.lower, (64, 1)))  # the threaded variant too
@@ -138,7 +137,7 @@ def _task_length(text: str) -> float | str:
 
 
 def _cmd_cost(args: argparse.Namespace) -> None:
-    problem = _problem(args.scenario, args.samples, task_length=args.task_length)
+    problem = _problem(args)
     z = np.array(args.z, dtype=float)
     batch = problem.cost.evaluate(z, grad=args.grad)
     results = []
@@ -170,7 +169,7 @@ def _cmd_optimise(args: argparse.Namespace) -> None:
     from app.optimiser import global_optimise, projected_gradient_descent
     from app.sim.experiments import optimisation_summary
 
-    problem = _problem(args.scenario, args.samples, timed=True, task_length=args.task_length)
+    problem = _problem(args, timed=True)
     z0 = np.array(args.z0 if args.z0 is not None else problem.z0)
     if args.global_search:
         result = global_optimise(problem.cost, grid=args.grid)
@@ -198,7 +197,7 @@ def _cmd_optimise(args: argparse.Namespace) -> None:
 def _cmd_costmap(args: argparse.Namespace) -> None:
     from app.optimiser import compute_cost_map
 
-    problem = _problem(args.scenario, args.samples, timed=True, task_length=args.task_length)
+    problem = _problem(args, timed=True)
     cmap = compute_cost_map(problem.cost, args.grid)
     payload: dict[str, Any] = {
         "scenario": args.scenario,
@@ -408,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     def scenario_args(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--scenario", required=True)
+        add_scenario_source(p)  # --scenario NAME or --study FILE --index I
         p.add_argument("--samples", type=_positive_int, default=None, help="stitch samples N (default: the scenario's)")
         length_help = "x_hat's characteristic length: paper (the plain vector), needle_radius, or metres"
         p.add_argument("--task-length", type=_task_length, default=None, metavar="L", help=length_help)
@@ -480,6 +479,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--short", action="store_true", help="the CI version of every item (minutes, not hours)")
     p.add_argument("--only", action="append", default=None, metavar="ITEM", help="run only this item (repeatable)")
     p.add_argument("--logs", default=None, metavar="DIR", help="keep every service's log here")
+    add_study_command(add)
     return parser
 
 
