@@ -47,22 +47,26 @@ class StitchOutcome:
         }  # fmt: skip
 
 
-def _judge(problem: GraspProblem, z: np.ndarray, H: float) -> tuple[RegraspVerdict | None, float | None]:
-    """(verdict, min limit margin); (None, None) for an infeasible grasp (a re-grasp without execution)."""
+Judged = tuple[RegraspVerdict | None, float | None, str | None]
+
+
+def _judge(problem: GraspProblem, z: np.ndarray, H: float) -> Judged:
+    """(verdict, min limit margin, None); for an infeasible grasp (a re-grasp without execution) (None, None,
+    why the plan is infeasible)."""
     if not math.isfinite(H):
-        return None, None
+        return None, None, f"infeasible: {problem.cost.evaluate(z).reason(0)}"
     verdict, execution = execute_and_judge(problem, z)
-    return verdict, None if execution is None else float(execution.run.min_limit_margin)
+    return verdict, None if execution is None else float(execution.run.min_limit_margin), None
 
 
-def _row(choice: Choice, verdict: RegraspVerdict | None, margin: float | None) -> dict[str, Any]:
+def _row(choice: Choice, verdict: RegraspVerdict | None, margin: float | None, reason: str | None) -> dict[str, Any]:
     needed = True if verdict is None else verdict.needed
     return {
         "strategy": choice.strategy,
         "z": [float(v) for v in choice.z],
         "H": choice.H if math.isfinite(choice.H) else None,
         "regrasp_needed": needed,
-        "why": ["infeasible: no feasible IK path"] if verdict is None else list(verdict.why),
+        "why": [str(reason)] if verdict is None else list(verdict.why),
         "peak_joint_speed_rad_s": None if verdict is None else verdict.peak_joint_speed_rad_s,
         "min_limit_margin": margin,
         "planning_time_s": choice.planning_time_s,
@@ -115,13 +119,13 @@ def run_stitch(index: int, scenario: ScenarioDescription) -> StitchOutcome:
     problem = GraspProblem.from_scenario(scenario)
     scans: dict[int, GridScan] = {}
     out = StitchOutcome(index, scenario.name, scenario.needle)
-    judged: dict[tuple[float, float], tuple[RegraspVerdict | None, float | None]] = {}
+    judged: dict[tuple[float, float], Judged] = {}
     for choice in choose(problem, scans):
         key = (float(choice.z[0]), float(choice.z[1]))
         if key not in judged:  # two strategies on the same grasp share one execution
             judged[key] = _judge(problem, choice.z, choice.H)
         out.rows.append(_row(choice, *judged[key]))
-    known = {key: verdict is None or verdict.needed for key, (verdict, _) in judged.items()}
+    known = {key: verdict is None or verdict.needed for key, (verdict, _, _) in judged.items()}
     scan = scans.get(ORACLE_GRID) or grid_scan(problem, ORACLE_GRID)
     out.oracle = oracle(problem, scan, known)
     out.wall_time_s = time.perf_counter() - start
