@@ -6,6 +6,7 @@ outcomes come back in stitch order (only the wall and planning times differ betw
 
 from __future__ import annotations
 
+import multiprocessing
 import sys
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -26,11 +27,20 @@ def stitch_row(item: tuple[int, dict[str, Any]]) -> dict[str, Any]:
     return run_stitch(index, ScenarioDescription.model_validate(data)).as_dict()
 
 
+def _one_thread_per_worker() -> None:
+    """Each worker process runs the kernels on one thread: the workers share the cores already."""
+    import numba
+
+    numba.set_num_threads(1)
+
+
 def _mapped(items: list[tuple[int, dict[str, Any]]], workers: int) -> Iterator[dict[str, Any]]:
     if workers == 1:
         yield from map(stitch_row, items)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # spawn, not fork: a process that has run the parallel kernels holds an OpenMP runtime, unsafe to fork
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_one_thread_per_worker) as pool:
         yield from pool.map(stitch_row, items, chunksize=max(1, len(items) // (8 * workers)))
 
 
