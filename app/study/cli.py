@@ -77,13 +77,16 @@ def _cmd_study_grasp(args: argparse.Namespace) -> None:
     if stitches_file is not None:
         write_study_file(stitches_file, study, args.seed, stitches)
     start = time.perf_counter()
-    outcomes = run_outcomes(stitches, workers=args.workers, progress=not args.no_progress)
+    if args.dask is not None and args.workers != 1:
+        raise StudyError("give --workers (local processes) or --dask (a cluster), not both")
+    outcomes = run_outcomes(stitches, workers=args.workers, dask=args.dask, progress=not args.no_progress)
     payload: dict[str, Any] = {
         "study": study.name,
         "seed": args.seed,
         "stitches": len(stitches),
         "needle": args.needle,
         "workers": args.workers,
+        "dask": args.dask,
         "wall_time_s": time.perf_counter() - start,
         "stitches_file": None if stitches_file is None else str(stitches_file),
         "summary": summarise(outcomes),
@@ -120,6 +123,7 @@ def add_study_command(add: Add) -> None:
     g.add_argument("--stitches", type=_int, required=True, metavar="K", help="number of stitches")
     g.add_argument("--seed", type=_int, default=1, metavar="S")
     g.add_argument("--workers", type=_int, default=1, metavar="W", help="local worker processes")
+    g.add_argument("--dask", default=None, metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://HOST:8786")
     g.add_argument("--config", default="default", help="study description: robots/studies/NAME.yaml or a path")
     g.add_argument("--needle", default=None, help="only this needle family")
     g.add_argument("--plots", default=None, metavar="DIR", help="write the study's PNGs into DIR")

@@ -1,4 +1,8 @@
-"""Run the study's stitches serially or on local worker processes, with a progress bar on stderr.
+"""Run the study's stitches serially, on local worker processes or on a Dask distributed cluster, with a
+progress bar on stderr.
+
+On Dask (``--dask tcp://HOST:PORT``, a running scheduler) each stitch is one task of :func:`stitch_row`;
+the workers must have this package installed (the same version: rows are compared across runs).
 
 The rows do not depend on how they were computed: each stitch is a pure function of its scenario, and the
 outcomes come back in stitch order (only the wall and planning times differ between runs).
@@ -44,13 +48,34 @@ def _mapped(items: list[tuple[int, dict[str, Any]]], workers: int) -> Iterator[d
         yield from pool.map(stitch_row, items, chunksize=max(1, len(items) // (8 * workers)))
 
 
+DASK_CONNECT_TIMEOUT_S = 30.0  # how long to wait for the scheduler before refusing the address
+
+
+def _on_dask(items: list[tuple[int, dict[str, Any]]], address: str, bar: tqdm) -> list[dict[str, Any]]:
+    from distributed import Client, as_completed
+
+    try:
+        client = Client(address, timeout=DASK_CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise StudyError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
+    with client:
+        futures = client.map(stitch_row, items)
+        for _ in as_completed(futures):
+            bar.update(1)
+        return list(client.gather(futures))
+
+
 def run_outcomes(
-    stitches: Sequence[ScenarioDescription], *, workers: int = 1, progress: bool = True
+    stitches: Sequence[ScenarioDescription], *, workers: int = 1, dask: str | None = None, progress: bool = True
 ) -> list[dict[str, Any]]:
-    """Every stitch's outcome, in stitch order; ``workers`` processes (1: in this one)."""
+    """Every stitch's outcome, in stitch order; ``workers`` processes (1: in this one), or the tasks on the
+    Dask scheduler at ``dask``."""
     if workers <= 0:
         raise StudyError(f"--workers must be a positive integer, got {workers}")
     items = [(i, s.model_dump()) for i, s in enumerate(stitches)]
+    kwargs: dict[str, Any] = {"total": len(items), "desc": "stitches", "unit": "stitch", "file": sys.stderr}
+    if dask is not None:
+        with tqdm(disable=not progress, **kwargs) as bar:
+            return _on_dask(items, dask, bar)
     results: Iterable[dict[str, Any]] = _mapped(items, workers)
-    bar = tqdm(results, total=len(items), desc="stitches", unit="stitch", file=sys.stderr, disable=not progress)
-    return list(bar)
+    return list(tqdm(results, disable=not progress, **kwargs))
