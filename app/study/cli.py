@@ -1,4 +1,5 @@
-"""``needleguide study grasp`` and the ``--study FILE --index I`` source of ``cost``/``optimise``/``costmap``.
+"""``needleguide study grasp``, ``needleguide study guidance`` (:mod:`app.study.trainee`) and the
+``--study FILE --index I`` source of ``cost``/``optimise``/``costmap``.
 
 ``study grasp`` draws K stitches (:mod:`app.study.generator`), writes them to one study file, scores every
 strategy on each (:mod:`app.study.outcomes`) and prints the summary (:mod:`app.study.summary`); the
@@ -103,6 +104,33 @@ def _cmd_study_grasp(args: argparse.Namespace) -> None:
     _emit(payload, args.json, _text)
 
 
+def _cmd_study_guidance(args: argparse.Namespace) -> None:
+    from app.cli import _emit
+    from app.study.generator import load_study
+    from app.study.runner import map_rows
+    from app.study.summary import summarise_trainee
+    from app.study.trainee import episode_row, trainee_stitches
+
+    study = load_study(args.config)
+    start = time.perf_counter()
+    chosen = trainee_stitches(study, args.seed, args.episodes)
+    items = [(e, index, args.seed, s.model_dump()) for e, (index, s) in enumerate(chosen)]
+    rows = map_rows(episode_row, items, workers=args.workers, progress=not args.no_progress, what=("episodes", "ep"))
+    payload = {
+        "study": study.name, "seed": args.seed, "episodes": len(rows), "workers": args.workers,
+        "wall_time_s": time.perf_counter() - start, "summary": summarise_trainee(rows), "rows": rows,
+    }  # fmt: skip
+    _emit(payload, args.json, _trainee_text)
+
+
+def _trainee_text(payload: dict[str, Any]) -> str:
+    s = payload["summary"]
+    return (
+        f"{payload['episodes']} episodes: re-grasp with guidance {s['guided']['rate']:.1%}, "
+        f"without {s['unguided']['rate']:.1%}, difference {s['paired']['difference']:+.1%}"
+    )
+
+
 def _text(payload: dict[str, Any]) -> str:
     lines = [f"{payload['stitches']} stitches in {payload['wall_time_s']:.1f} s"]
     for s in payload["summary"]["strategies"]:
@@ -130,3 +158,11 @@ def add_study_command(add: Add) -> None:
     g.add_argument("--out", default=None, metavar="FILE", help="write the whole JSON payload here too")
     g.add_argument("--stitches-file", default=None, metavar="FILE", help="where to write the stitches")
     g.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    t = sub.add_parser("guidance", help="the simulated trainee, with and without guidance (in this process)")
+    t.set_defaults(study_handler=_cmd_study_guidance)
+    t.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    t.add_argument("--episodes", type=_int, required=True, metavar="K", help="number of episodes")
+    t.add_argument("--seed", type=_int, default=1, metavar="S")
+    t.add_argument("--workers", type=_int, default=1, metavar="W", help="local worker processes")
+    t.add_argument("--config", default="default", help="study description: robots/studies/NAME.yaml or a path")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")

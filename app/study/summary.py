@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["WILSON_Z_95", "rate_block", "summarise", "wilson_interval"]
+__all__ = ["WILSON_Z_95", "rate_block", "summarise", "summarise_trainee", "wilson_interval"]
 
 WILSON_Z_95 = 1.959963984540054  # the standard normal's 97.5 % quantile: a two-sided 95 % interval
 REFERENCE_STRATEGY = "grid64"
@@ -91,4 +91,45 @@ def summarise(outcomes: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "executions": sum(int(o["oracle"]["executions"]) for o in outcomes),
             "plan_rejected": sum(int(o["oracle"]["plan_rejected"]) for o in outcomes),
         },
+    }
+
+
+def _paired_difference(unguided: Sequence[bool | None], guided: Sequence[bool | None]) -> dict[str, Any]:
+    """Re-grasp rate without guidance minus with, from the discordant pairs: b episodes need a re-grasp only
+    without guidance, c only with it; d = (b - c) / n with the Wald interval of a paired difference,
+    se = sqrt(b + c - (b - c)^2 / n) / n."""
+    pairs = [(bool(u), bool(g)) for u, g in zip(unguided, guided, strict=True) if u is not None and g is not None]
+    n = len(pairs)
+    b = sum(u and not g for u, g in pairs)
+    c = sum(g and not u for u, g in pairs)
+    if n == 0:
+        return {"difference": None, "ci95": None, "pairs": 0, "only_unguided": 0, "only_guided": 0}
+    d = (b - c) / n
+    se = math.sqrt(max(b + c - (b - c) ** 2 / n, 0.0)) / n
+    ci = [d - WILSON_Z_95 * se, d + WILSON_Z_95 * se]
+    return {"difference": d, "ci95": ci, "pairs": n, "only_unguided": b, "only_guided": c}
+
+
+def _run_summary(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    def values(key: str) -> list[float]:
+        return [r[key] for r in runs if r[key] is not None]
+
+    return {
+        **rate_block([r["regrasp_needed"] for r in runs if r["regrasp_needed"] is not None]),
+        "accepted": sum(bool(r.get("accepted")) for r in runs),
+        "errors": sum(r["error"] is not None for r in runs),
+        "time_to_grasp_s": _quantiles(values("time_to_grasp_s")),
+        "peak_force_N": _quantiles(values("peak_force_N")),
+        "z_error": _quantiles(values("z_error")),
+    }
+
+
+def summarise_trainee(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """With and without guidance, and the paired difference of their re-grasp rates."""
+    guided = [e["guided"] for e in episodes]
+    unguided = [e["unguided"] for e in episodes]
+    return {
+        "guided": _run_summary(guided),
+        "unguided": _run_summary(unguided),
+        "paired": _paired_difference([u["regrasp_needed"] for u in unguided], [g["regrasp_needed"] for g in guided]),
     }
