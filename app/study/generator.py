@@ -142,7 +142,7 @@ def generate_stitches(
         raise StudyError(f"the number of stitches must be a positive integer, got {count}")
     if needle is not None:
         load_needle(needle)
-        study = study.model_copy(update={"needles": [needle]})
+        study = study.model_copy(update={"needles": [needle], "name": f"{study.name}-{needle}"})
     return [stitch_scenario(study, seed, i) for i in range(count)]
 
 

@@ -24,7 +24,9 @@ from app.sim.regrasp import RegraspVerdict, execute_and_judge
 from app.sim.stitch_execution import DVRK_PSM_MAX_JOINT_SPEED
 from app.study.strategies import Choice, GridScan, choose, grid_scan
 
-__all__ = ["ORACLE_GRID", "ORACLE_MAX_EXECUTIONS", "PLAN_SPEED_REJECT_RATIO", "StitchOutcome", "run_stitch"]
+__all__ = [
+    "ORACLE_GRID", "ORACLE_MAX_EXECUTIONS", "PLAN_SPEED_REJECT_RATIO", "StitchOutcome", "oracle", "run_stitch",
+]  # fmt: skip
 
 ORACLE_GRID = 64
 ORACLE_MAX_EXECUTIONS = 24  # CLIK runs the oracle may spend on one stitch before calling it undecided
