@@ -71,7 +71,7 @@ def _run(problem: GraspProblem, z_star: np.ndarray, z_aim: np.ndarray, guided: b
                 "time_to_grasp_s": None, "peak_force_N": None, "z_error": None}  # fmt: skip
     acceptance, execution = result.attempt.acceptance, result.attempt.execution
     if execution is None:
-        needed, why = True, [f"grasp refused: {acceptance.as_dict().get('reason')}"]
+        needed, why = True, [f"grasp refused: {acceptance.message}"]
     else:
         verdict = judge_execution(execution, grasp_distance_m=problem.manifold.grasp_distance_m)
         needed, why = verdict.needed, list(verdict.why)
