@@ -162,7 +162,8 @@ def _published(conn: Connection, key: str, act: Callable[[], None]) -> bool:
     deadline = time.monotonic() + SETTLE_S
     while time.monotonic() < deadline and len(inbox.messages()) == sent:
         if conn.panel.refused + conn.walk.dash.handlers.refused > refused:
-            assert "may not" in conn.panel.status.content, conn.panel.status.content
+            # The count goes up just before the panel shows the refusal: wait for its words.
+            wait_until(lambda: "may not" in conn.panel.status.content, 10.0, "the refusal shown on the panel")
             return False
         time.sleep(0.01)
     return len(inbox.messages()) > sent
@@ -206,9 +207,17 @@ def _configure(conn: Connection) -> bool:
     refused = conn.panel.refused
     conn.use(name, float(conn.panel.inputs[name].value) * 0.9 or 1.0)
     conn.use("apply_settings")
+
+    # Only Apply settings' own answer counts (it names the setting: "applying force_cap_N ...", then what the
+    # services said): an earlier refusal's words may still be on the panel, and the viewer's loop may still be
+    # busy with the scenario the previous probe asked for.
+    def answered() -> bool:
+        shown = conn.panel.status.content
+        return conn.panel.refused > refused or ("force_cap_N" in shown and "may not" not in shown)
+
     wait_until(
-        lambda: conn.panel.refused > refused or "apply" in conn.panel.status.content,
-        10.0,
+        answered,
+        60.0,
         f"an answer to Apply settings ({conn.panel.status.content!r})",
     )
     return conn.panel.refused == refused
