@@ -141,28 +141,29 @@ def _text(payload: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _add_shared_options(p: argparse.ArgumentParser, count: str, what: str) -> None:
+    """The options both studies take: ``--json``, the count (``--stitches`` or ``--episodes``), the seed,
+    the local workers, the study description and the progress bar."""
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument(count, type=_int, required=True, metavar="K", help=f"number of {what}")
+    p.add_argument("--seed", type=_int, default=1, metavar="S")
+    p.add_argument("--workers", type=_int, default=1, metavar="W", help="local worker processes")
+    p.add_argument("--config", default="default", help="study description: robots/studies/NAME.yaml or a path")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
 def add_study_command(add: Add) -> None:
-    """Register ``study grasp`` through the main parser's ``add``."""
+    """Register ``study grasp`` and ``study guidance`` through the main parser's ``add``."""
     p = add("study", lambda a: a.study_handler(a), "studies over many generated stitches")
     sub = p.add_subparsers(dest="study_command", required=True)
     g = sub.add_parser("grasp", help="how often each way of choosing a grasp forces a re-grasp")
     g.set_defaults(study_handler=_cmd_study_grasp)
-    g.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    g.add_argument("--stitches", type=_int, required=True, metavar="K", help="number of stitches")
-    g.add_argument("--seed", type=_int, default=1, metavar="S")
-    g.add_argument("--workers", type=_int, default=1, metavar="W", help="local worker processes")
+    _add_shared_options(g, "--stitches", "stitches")
     g.add_argument("--dask", default=None, metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://HOST:8786")
-    g.add_argument("--config", default="default", help="study description: robots/studies/NAME.yaml or a path")
     g.add_argument("--needle", default=None, help="only this needle family")
     g.add_argument("--plots", default=None, metavar="DIR", help="write the study's PNGs into DIR")
     g.add_argument("--out", default=None, metavar="FILE", help="write the whole JSON payload here too")
     g.add_argument("--stitches-file", default=None, metavar="FILE", help="where to write the stitches")
-    g.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     t = sub.add_parser("guidance", help="the simulated trainee, with and without guidance (in this process)")
     t.set_defaults(study_handler=_cmd_study_guidance)
-    t.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    t.add_argument("--episodes", type=_int, required=True, metavar="K", help="number of episodes")
-    t.add_argument("--seed", type=_int, default=1, metavar="S")
-    t.add_argument("--workers", type=_int, default=1, metavar="W", help="local worker processes")
-    t.add_argument("--config", default="default", help="study description: robots/studies/NAME.yaml or a path")
-    t.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    _add_shared_options(t, "--episodes", "episodes")
